@@ -63,6 +63,8 @@ class _Level:
         self.kind: dict[str, str] = {}         # atom | subsystem | inport | outport (inside a subsystem)
         self.driver: dict[tuple[str, str], tuple[str, str, Pos]] = {}  # (block, input) -> (src, output, wire pos)
         self.bad_wire_into: set[str] = set()   # blocks an unusable wire was meant to reach
+        self.two_wires: set[tuple[str, str]] = set()       # inputs given two wires (E112)
+        self.fixed_feedthrough: dict[str, bool] = {}       # broken blocks whose type fixes their feedthrough
 
     def full(self, name: str) -> str:
         return f"{self.prefix}{name}"
@@ -95,6 +97,9 @@ def check_diagram(diagram: Diagram, sink: DiagnosticSink | None = None, *, targe
         resolved = not sink.has_errors
     log = _check_log(top, atoms, signals, sink, resolved)
     units = _check_units(diagram, atoms, signals, sink, resolved)
+    if sink.has_errors:
+        # no plan will be built, so its loop check (E201) runs here on what is valid: all at once
+        _check_loops_of_valid_part(top, atoms, sink)
     if own:
         sink.raise_if_errors()
     if sink.has_errors:
@@ -270,6 +275,8 @@ def _check_level(level: _Level, atoms: list[Atom], sink: DiagnosticSink, target:
                 level.kind[name] = "broken"
                 level.in_ports[name] = tuple(p.name for p in cls.inputs)
                 level.out_ports[name] = tuple(p.name for p in cls.outputs)
+                if cls.feedthrough is Block.feedthrough and not callable(cls.direct_feedthrough):
+                    level.fixed_feedthrough[name] = bool(cls.direct_feedthrough)
             continue
         level.kind[name] = "atom"
         level.atoms[name] = len(atoms)
@@ -356,6 +363,7 @@ def _check_wires(level: _Level, sink: DiagnosticSink) -> None:
             sink.error(w.dst.pos, "E112", f"input '{w.dst.block}.{dp}' has two wires",
                        why=f"an input takes exactly one wire; the first one is at line {first.line}",
                        fix="remove one of them, or add a sum block to combine the signals")
+            level.two_wires.add(key)
             continue
         level.driver[key] = (w.src.block, sp, w.pos)
     for name, kind in level.kind.items():
@@ -372,26 +380,79 @@ def _check_wires(level: _Level, sink: DiagnosticSink) -> None:
                                + (" (or a constant block)" if srcs else ""))
 
 
-def _resolve_source(level: _Level, block: str, port: str, depth: int = 0) -> tuple[int, int] | None:
-    """The atom output behind the output `port` of `block` in level, through subsystems and ports."""
+def _source_block(level: _Level, block: str, port: str, depth: int = 0) -> tuple[_Level, str, str] | None:
+    """(level, block, output) of the atom or broken block computing the output `port` of `block`
+    in level, through subsystems and ports."""
     if depth > 200:
         return None
     kind = level.kind.get(block)
-    if kind == "atom":
-        idx = level.atoms[block]
-        return idx, level.out_ports[block].index(port)
+    if kind in ("atom", "broken"):
+        return level, block, port
     if kind == "subsystem":
         child = level.subs[block]
         drv = child.driver.get((port, "u"))
         if drv is None:
             return None
-        return _resolve_source(child, drv[0], drv[1], depth + 1)
+        return _source_block(child, drv[0], drv[1], depth + 1)
     if kind == "inport" and level.parent is not None:
         drv = level.parent.driver.get((level.name_in_parent, block))
         if drv is None:
             return None
-        return _resolve_source(level.parent, drv[0], drv[1], depth + 1)
+        return _source_block(level.parent, drv[0], drv[1], depth + 1)
     return None
+
+
+def _resolve_source(level: _Level, block: str, port: str) -> tuple[int, int] | None:
+    """The atom output behind the output `port` of `block` in level, through subsystems and ports."""
+    found = _source_block(level, block, port)
+    if found is None or found[0].kind[found[1]] != "atom":
+        return None
+    lv, name, out = found
+    return lv.atoms[name], lv.out_ports[name].index(out)
+
+
+def _check_loops_of_valid_part(top: _Level, atoms: list[Atom], sink: DiagnosticSink) -> None:
+    """Algebraic loops (E201) among the valid part of a diagram that has other mistakes.
+
+    Taken part: blocks whose feedthrough is known (atoms, and broken blocks whose type fixes it
+    whatever the parameters); wires that resolve, into inputs with one wire. What is left out
+    can only hide a loop, never invent one, and the plan that would report it again is not built.
+    """
+    from .plan import feedthrough_graph, report_algebraic_loops  # plan imports this module
+
+    nodes: dict[tuple[_Level, str], int] = {}   # (level, local name) -> node, numbered in file order as the atoms
+    where: list[tuple[_Level, str]] = []
+    feedthrough: list[bool] = []
+
+    def walk(level: _Level) -> None:
+        for name in level.diagram.blocks:
+            kind = level.kind.get(name)
+            if kind == "subsystem":
+                walk(level.subs[name])
+                continue
+            known = (atoms[level.atoms[name]].info.feedthrough if kind == "atom"
+                     else level.fixed_feedthrough.get(name) if kind == "broken" else None)
+            if known is None:
+                continue
+            nodes[(level, name)] = len(where)
+            where.append((level, name))
+            feedthrough.append(known)
+
+    walk(top)
+    links = []
+    for node, (level, name) in enumerate(where):
+        if not feedthrough[node]:
+            continue
+        for port in level.in_ports[name]:
+            drv = level.driver.get((name, port))
+            if drv is None or (name, port) in level.two_wires:
+                continue
+            found = _source_block(level, drv[0], drv[1])
+            src = nodes.get(found[:2]) if found is not None else None
+            if src is None:
+                continue
+            links.append((src, node, _sig(found[0].full(found[1]), found[2]), _sig(level.full(name), port), drv[2]))
+    report_algebraic_loops(feedthrough_graph([lv.full(n) for lv, n in where], links), sink)
 
 
 def _resolve_input(level: _Level, block: str, port: str) -> tuple[int, int] | None:

@@ -1,18 +1,22 @@
 """The execution plan: the block graph (networkx), feedthrough order, algebraic loops, state layout.
 
 build_plan turns a CheckedDiagram into an ExecutionPlan; the hot path is compiled from it
-once by gflow.compile.
+once by gflow.compile. Its loop search (feedthrough_graph, report_algebraic_loops) also serves
+the checker, which runs it on the valid part of a diagram that has other mistakes.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Iterable, Sequence
 
 import networkx as nx
 
 from .block import MAJOR, BlockInfo
 from .check import CheckedDiagram
 from .errors import DiagnosticSink, Pos
+
+Link = tuple[int, int, str, str, Pos]  # (source node, destination node, 'src.port', 'dst.port', wire position)
 
 
 @dataclass
@@ -67,10 +71,9 @@ def build_plan(checked: CheckedDiagram, sink: DiagnosticSink | None = None) -> E
     sink = sink or DiagnosticSink()
     atoms = checked.atoms
     g = nx.MultiDiGraph()
-    ft = nx.DiGraph()  # edges along which a value passes within one evaluation
+    links = []
     for i, a in enumerate(atoms):
         g.add_node(i, name=a.info.name)
-        ft.add_node(i)
     for i, a in enumerate(atoms):
         for k, drv in enumerate(a.drivers):
             if drv is None:
@@ -78,10 +81,10 @@ def build_plan(checked: CheckedDiagram, sink: DiagnosticSink | None = None) -> E
             src, out = drv
             g.add_edge(src, i, src_port=out, dst_port=k, pos=a.wire_pos[k])
             if a.info.feedthrough:
-                ft.add_edge(src, i, pos=a.wire_pos[k], dst_port=k, src_port=out)
-    loops = [c for c in nx.strongly_connected_components(ft) if len(c) > 1 or ft.has_edge(*(list(c) * 2))]
-    for comp in loops:
-        _report_loop(ft.subgraph(comp), atoms, sink)
+                links.append((src, i, f"{atoms[src].info.name}.{atoms[src].info.outputs[out].name}",
+                              f"{a.info.name}.{a.info.inputs[k].name}", a.wire_pos[k]))
+    ft = feedthrough_graph([a.info.name for a in atoms], links)
+    report_algebraic_loops(ft, sink)
     if own:
         sink.raise_if_errors()
     if sink.has_errors:
@@ -116,20 +119,39 @@ def build_plan(checked: CheckedDiagram, sink: DiagnosticSink | None = None) -> E
     return plan
 
 
-def _report_loop(sub: nx.DiGraph, atoms, sink: DiagnosticSink) -> None:
+def feedthrough_graph(names: Sequence[str], links: Iterable[Link]) -> nx.DiGraph:
+    """The graph of what one evaluation passes on: node k is the block names[k] (in file order), an
+    edge src -> dst a wire into a block with direct feedthrough ('src.port', 'dst.port', wire pos)."""
+    ft = nx.DiGraph()
+    for k, name in enumerate(names):  # integer nodes: networkx's cycle search then does not depend on hashing
+        ft.add_node(k, name=name)
+    for src, dst, src_port, dst_port, pos in links:
+        ft.add_edge(src, dst, src=src_port, dst=dst_port, pos=pos)
+    return ft
+
+
+def report_algebraic_loops(ft: nx.DiGraph, sink: DiagnosticSink) -> int:
+    """E201 once for each algebraic loop (a cycle of a feedthrough graph's strongly connected part);
+    returns how many were reported."""
+    loops = [c for c in nx.strongly_connected_components(ft) if len(c) > 1 or ft.has_edge(*(list(c) * 2))]
+    for comp in sorted(loops, key=min):
+        _report_loop(ft.subgraph(comp), sink)
+    return len(loops)
+
+
+def _report_loop(sub: nx.DiGraph, sink: DiagnosticSink) -> None:
     cycle = next(nx.simple_cycles(sub))
-    names = [atoms[i].info.name for i in cycle]
+    start = cycle.index(min(cycle))  # from its first block in file order, however it was found
+    cycle = cycle[start:] + cycle[:start]
+    names = [sub.nodes[i]["name"] for i in cycle]
     wires = []
     first_pos: Pos | None = None
     for k, i in enumerate(cycle):
-        j = cycle[(k + 1) % len(cycle)]
-        e = sub.edges[i, j]
-        src_port = atoms[i].info.outputs[e["src_port"]].name
-        dst_port = atoms[j].info.inputs[e["dst_port"]].name
-        wires.append(f"{names[k]}.{src_port} -> {atoms[j].info.name}.{dst_port} (line {e['pos'].line})")
+        e = sub.edges[i, cycle[(k + 1) % len(cycle)]]
+        wires.append(f"{e['src']} -> {e['dst']} (line {e['pos'].line})")
         if first_pos is None or (e["pos"].file, e["pos"].line) < (first_pos.file, first_pos.line):
             first_pos = e["pos"]
-    sink.error(first_pos or atoms[cycle[0]].spec.pos, "E201",
+    sink.error(first_pos, "E201",
                "algebraic loop: " + " -> ".join(names + [names[0]]),
                why="every block on the cycle passes its input straight to its output "
                    "(direct feedthrough), so no block's output can be computed first",

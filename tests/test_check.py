@@ -222,9 +222,14 @@ def test_settings_are_converted_and_overridden():
     assert (s.solver, s.step, s.stop) == ("rk4", 1e-4, 3.0)
 
 
-def test_algebraic_loop_is_not_a_check_error_but_a_plan_error():
-    checked, diags = diagnose(edit("den: [1.0, 1.0]", "den: [1.0]"))
-    assert diags == [] and checked is not None  # see test_plan for E201
+def test_algebraic_loop_is_the_plans_to_report_unless_the_check_finds_other_mistakes():
+    looped = edit("den: [1.0, 1.0]", "den: [1.0]")  # beam passes u straight through: err -> pid -> sat -> beam
+    checked, diags = diagnose(looped)
+    assert diags == [] and checked is not None  # the plan reports it: see test_plan for E201
+    # with another mistake no plan is built, so the checker reports the loop itself, in the same run
+    checked, diags = diagnose(looped + "log: [bean.y]\n")
+    assert checked is None and [(d.code, d.pos.line) for d in diags] == [("E201", 11), ("E114", 15)]
+    assert diags[0].what == "algebraic loop: err -> pid -> sat -> beam -> err"
 
 
 def test_every_mistake_is_reported_at_once_and_sorted():

@@ -22,7 +22,8 @@ DIAG_RE = re.compile(r"^(?P<file>[^:\n]+):(?P<line>\d+):(?P<col>\d+): error\[(?P
 
 # the code each file is about (many_mistakes.yaml: several at once)
 EXPECTED_CODES = {
-    "algebraic_loop.yaml": {"E201"}, "bad_setting_value.yaml": {"E123"}, "bad_wire.yaml": {"E111"},
+    "algebraic_loop.yaml": {"E201"}, "algebraic_loop_with_other_mistake.yaml": {"E103", "E201"},
+    "bad_setting_value.yaml": {"E123"}, "bad_wire.yaml": {"E111"},
     "duplicate_block_name.yaml": {"E108"}, "empty_file.yaml": {"E101"},
     "improper_transfer_function.yaml": {"E107"}, "invalid_block_name.yaml": {"E108"},
     "missing_parameter.yaml": {"E105"}, "missing_subsystem.yaml": {"E109"}, "missing_type.yaml": {"E102"},

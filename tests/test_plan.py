@@ -10,7 +10,7 @@ import pytest
 from gflow import api
 from gflow.check import check_diagram
 from gflow.compile import compile_plan
-from gflow.errors import DiagnosticSink, DiagramError
+from gflow.errors import DiagnosticSink, DiagramError, Pos
 from gflow.library import load_library
 from gflow.loader import load_diagram_text
 from gflow.plan import build_plan
@@ -211,3 +211,129 @@ def test_compiled_rhs_matches_the_state_space_by_hand():
     # the hot path is straight-line code generated from the plan's indices only
     code = sys.source["rhs"]
     assert "for " not in code and "while " not in code and "[" not in code.split("dx = ")[0].replace("x[", "")
+
+
+
+# --- E201 together with the other mistakes: the loop check runs on the valid part of the diagram ---
+
+def all_errors(text: str, path="d.yaml"):
+    """Every error of loading, checking and (when the check passes) planning, as `gflow check` gives them."""
+    sink = DiagnosticSink()
+    d = load_diagram_text(textwrap.dedent(text), path, sink)
+    checked = check_diagram(d, sink)
+    if checked is not None:
+        build_plan(checked, sink)
+    return sorted((x for x in sink.items if x.severity == "error"), key=lambda x: x.sort_key())
+
+
+GAIN_LOOP = textwrap.dedent(loop("{type: gain, k: 1.0}"))
+
+
+def test_a_loop_is_reported_with_an_unrelated_mistake_as_it_is_alone():
+    (alone,) = all_errors(GAIN_LOOP)
+    errs = all_errors(GAIN_LOOP.replace("ref: {type: step}", "ref: {type: step, finall: 1.0}"))
+    assert [d.code for d in errs] == ["E103", "E201"]
+    assert errs[1] == alone  # the same message, position and wires, one run earlier
+
+
+@pytest.mark.parametrize("edit, code", [
+    (("gflow: 1\n", ""), "E101"),                                         # the loader's: no format version
+    (("wires:\n", "  c:   {type: constant, value: [1, x]}\nwires:\n"), "E106"),  # another block's value
+    (("ref: {type: step}", "ref: {type: stpe}"), "E102"),                  # the loop's source: unknown type
+    (("  - ref -> err.u1\n", "  - ref -> err.u1\n  - ref -> nowhere.u\n"), "E110"),  # a wire off the loop
+    (("  - b -> err.u2\n", "  - b -> err.u2\nlog: [a.z]\n"), "E114"),      # a log entry
+])
+def test_a_loop_is_reported_with_mistakes_of_every_stage(edit, code):
+    old, new = edit
+    assert old in GAIN_LOOP
+    errs = all_errors(GAIN_LOOP.replace(old, new, 1))
+    assert sorted(d.code for d in errs) == sorted([code, "E201"]), "\n".join(map(str, errs))
+
+
+def test_a_broken_block_whose_type_fixes_its_feedthrough_still_closes_the_loop():
+    # saturation passes u through whatever its limits: lower > upper (E107) cannot open the loop
+    errs = all_errors(loop("{type: saturation, lower: 1, upper: -1}"))
+    assert [d.code for d in errs] == ["E107", "E201"]
+    assert errs[1].what == "algebraic loop: err -> a -> b -> err"
+    assert "b.y -> err.u2 (line 11)" in errs[1].fix
+    # gain's feedthrough does not depend on k either: the loop is there whatever k will be
+    assert [d.code for d in all_errors(loop("{type: gain}"))] == ["E105", "E201"]
+
+
+@pytest.mark.parametrize("closing, code", [
+    ("{type: transfer_function, num: [1.0], den: [fast, 3.0]}", "E106"),  # feedthrough from num/den: unknown
+    ("{type: pid, kp: fast}", "E106"),                                     # from kp, which is unreadable
+    ("{type: pid, ki: 1.0, n: -1.0}", "E106"),                             # kp readable, but the block is not
+    ("{type: gian, k: 1.0}", "E102")])                                     # an unknown type
+def test_a_block_whose_feedthrough_is_unknown_does_not_close_a_loop(closing, code):
+    assert [d.code for d in all_errors(loop(closing))] == [code]
+
+
+def test_an_input_with_two_wires_does_not_close_a_loop():
+    # b.u is wired from a (closing err -> a -> b -> err) and from ref: which one stays is the user's choice
+    assert [d.code for d in all_errors(GAIN_LOOP + "  - ref -> b.u\n")] == ["E112"]
+
+
+def test_a_wire_that_does_not_resolve_does_not_close_a_loop():
+    assert [d.code for d in all_errors(GAIN_LOOP.replace("- b -> err.u2", "- b.z -> err.u2"))] == ["E104"]
+
+
+def test_a_loop_is_reported_once_by_the_api_and_by_the_checker_alone(tmp_path):
+    text = GAIN_LOOP.replace("ref: {type: step}", "ref: {type: stpe}")
+    (tmp_path / "d.yaml").write_text(text)
+    for run in (lambda: check_diagram(load_diagram_text(text, "d.yaml")),  # no sink: raises at the end
+                lambda: api.check(str(tmp_path / "d.yaml"))):                # check, then no plan
+        with pytest.raises(DiagramError) as e:
+            run()
+        assert [d.code for d in e.value.errors] == ["E102", "E201"]
+
+
+def test_a_loop_inside_a_subsystem_is_reported_with_a_mistake_of_the_top(tmp_path):
+    (tmp_path / "inner.yaml").write_text(textwrap.dedent("""\
+        gflow: 1
+        blocks:
+          i: {type: inport}
+          s: {type: sum}
+          k: {type: gain, k: 2.0}
+          o: {type: outport}
+        wires:
+          - i -> s.u1
+          - k -> s.u2
+          - s -> k
+          - k -> o
+        """))
+    (tmp_path / "top.yaml").write_text(textwrap.dedent("""\
+        gflow: 1
+        simulation: {solver: rk99}
+        blocks:
+          ref: {type: step}
+          sub: {type: subsystem, diagram: inner.yaml}
+        wires:
+          - ref -> sub.i
+        """))
+    with pytest.raises(DiagramError) as e:
+        api.check(str(tmp_path / "top.yaml"))
+    by_code = {d.code: d for d in e.value.errors}
+    assert sorted(by_code) == ["E120", "E201"] and len(e.value.errors) == 2
+    assert by_code["E201"].what == "algebraic loop: sub/s -> sub/k -> sub/s"
+    assert by_code["E201"].pos == Pos(str(tmp_path / "inner.yaml"), 9, 5)  # the first wire of the cycle
+
+
+def test_separate_loops_are_each_reported_once_with_another_mistake():
+    errs = all_errors("""\
+        gflow: 1
+        blocks:
+          a: {type: gain, k: 0.5}
+          b: {type: gain, k: 0.5}
+          c: {type: sum}
+          d: {type: gain, k: 1.0, kk: 2}
+          one: {type: constant, value: 1.0}
+        wires:
+          - a -> b
+          - b -> a
+          - one -> c.u1
+          - d -> c.u2
+          - c -> d
+        """)
+    assert [d.code for d in errs] == ["E103", "E201", "E201"]
+    assert [d.what for d in errs[1:]] == ["algebraic loop: a -> b -> a", "algebraic loop: c -> d -> c"]
