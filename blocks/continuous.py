@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from gflow.block import Block, Param, Port
+from gflow.kernel import Kernel, lit, poly
 from gflow.params import COMPLEX_VECTOR, FLOAT, MATRIX, OPT_FLOAT, OPT_VECTOR, VECTOR
 
 
@@ -33,7 +34,7 @@ def companion(num: np.ndarray, den: np.ndarray):
     return a[::-1].copy(), c, float(d), n
 
 
-SMALL_ORDER = 4  # up to this order a one-run derivative is computed in Python floats
+KERNEL_ORDER = 12  # up to this order a single run inlines the realisation as float statements
 
 
 def coef_dot(c: np.ndarray, x):
@@ -134,15 +135,17 @@ class CompanionForm(Block):
         return y if u is None else y + p.d * u[0]
 
     def derivative(self, t, x, u, p):
-        if x.ndim == 1 and p.n <= SMALL_ORDER and p.a_rev.ndim == 1:
-            # one run of a low order: Python floats beat numpy's per-call cost (hot path)
-            xs = x.tolist()
-            acc = u[0]
-            for a, xi in zip(p.a_rev.tolist(), xs):
-                acc = acc - a * xi
-            xs.append(acc)
-            return np.array(xs[1:])
         return companion_step(x, u, p)
+
+    def kernel(self, p):
+        if self.timing(p) is not None or p.n > KERNEL_ORDER or np.ndim(p.a_rev) != 1 or np.ndim(p.c) != 1:
+            return None  # sampled: the state is discrete, its update stays a method
+        y = poly((c, f"x{k}") for k, c in enumerate(p.c))
+        out = f"y0 = {y}" if p.d == 0.0 else f"y0 = {y} + {lit(p.d)} * u0"
+        dx = [f"dx{k} = x{k + 1}" for k in range(p.n - 1)]
+        if p.n:  # u - (a_rev . x), summed as companion_step's dot product
+            dx.append(f"dx{p.n - 1} = u0 - ({poly((a, f'x{k}') for k, a in enumerate(p.a_rev))})")
+        return Kernel(output=(out,), derivative=tuple(dx))
 
     def update(self, t, x, u, p):
         return companion_step(x, u, p)
@@ -207,6 +210,13 @@ class Integrator(Block):
             dx[0] = u[0]
         return dx
 
+    def kernel(self, p):
+        if not p.limited:
+            return Kernel(output=("y0 = x0",), derivative=("dx0 = u0",))
+        lo, hi = lit(p.lo), lit(p.hi)
+        return Kernel(output=(f"y0 = {lo} if x0 < {lo} else {hi} if x0 > {hi} else x0",),
+                      derivative=(f"dx0 = 0.0 if (x0 >= {hi} and u0 > 0) or (x0 <= {lo} and u0 < 0) else u0",))
+
     def linearize(self, p):
         return np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1))
 
@@ -239,6 +249,9 @@ class Derivative(Block):
         dx = np.empty_like(x)
         dx[0] = p.n * (u[0] - x[0])  # the state follows u through n/(s+n)
         return dx
+
+    def kernel(self, p):
+        return Kernel(output=(f"y0 = {lit(p.n)} * (u0 - x0)",), derivative=(f"dx0 = {lit(p.n)} * (u0 - x0)",))
 
     def linearize(self, p):
         n = p.n
@@ -399,6 +412,19 @@ class StateSpaceForm(Block):
 
     def update(self, t, x, u, p):
         return ss_next(x, u, p)
+
+    def vector_valued(self, p):
+        return p.y_vector
+
+    def kernel(self, p):
+        if self.timing(p) is not None or p.u_vector or p.y_vector or p.ns > KERNEL_ORDER or np.ndim(p.a) != 2:
+            return None
+        n = p.ns
+        y = poly((p.c[0, j], f"x{j}") for j in range(n))
+        out = f"y0 = {y} + {lit(p.D[0, 0])} * u0" if p.has_d else f"y0 = {y}"
+        dx = tuple(f"dx{i} = " + poly([(p.a[i, j], f"x{j}") for j in range(n)] + [(p.b[i, 0], "u0")])
+                   for i in range(n))
+        return Kernel(output=(out,), derivative=dx)
 
     def linearize(self, p):
         return p.a.copy(), p.b.copy(), p.c.copy(), p.D.copy()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from gflow.block import Block, Param, Port
+from gflow.kernel import Kernel, lit
 from gflow.params import BOOL, FLOAT, OPT_FLOAT, STR
 from gflow.numeric import clip
 
@@ -110,9 +111,6 @@ class PID(Block):
             p.fd = 1.0 / (1.0 + p.n * T) if p.n is not None else 0.0
             p.gd = p.kd * p.n / (1.0 + p.n * T) if p.n is not None else p.kd / T
             p.kiT = p.ki * T
-        # the common case (error input, no limits, continuous) has a scalar fast path below
-        p.plain = not p.limited and not p.setpoint_weighting and not p.discrete
-        p.kdn = p.kd * p.n if p.has_d and not p.discrete else 0.0
         return p
 
     def input_ports(self, p):
@@ -171,26 +169,50 @@ class PID(Block):
     def output(self, t, x, u, p):
         if u is None:  # kp = ki = kd = 0: no feedthrough
             return self._limit(x[0].copy(), p)
-        if p.plain and x.ndim == 1:  # one run, Python floats: the hot path of a plain PID
-            e = u[0]
-            if p.has_d:
-                i, f = x.tolist()
-                return i + p.kp * e + p.kdn * (e - f)
-            return x.item(0) + p.kp * e
         if p.discrete:
             return self._limit(self._sampled(x, u, p)[0], p)
         return self._limit(self._continuous(x, u, p)[0], p)
 
     def derivative(self, t, x, u, p):
-        if p.plain and x.ndim == 1:
-            e = u[0]
-            return np.array((p.ki * e, p.n * (e - x.item(1)))) if p.has_d else np.array((p.ki * e,))
         v, ei, ed = self._continuous(x, u, p)
         dx = np.empty_like(x)
         dx[0] = self._windup(p.ki * ei, v, p, p.kb)
         if p.has_d:
             dx[1] = p.n * (ed - x[1])
         return dx
+
+    def kernel(self, p):
+        """The continuous form (the sampled one keeps its methods: its state is discrete)."""
+        if p.discrete:
+            return None
+        if p.setpoint_weighting:  # the proportional, integral and derivative errors
+            errors = [f"w0 = {lit(p.b)} * u0 - u1", "w1 = u0 - u1", f"w2 = {lit(p.c)} * u0 - u1"]
+            ep, ei, ed = "w0", "w1", "w2"
+        else:
+            errors, ep, ei, ed = [], "u0", "u0", "u0"
+        v = "x0"  # the unclipped output, as _continuous sums it
+        if p.has_p:
+            v += f" + {lit(p.kp)} * {ep}"
+        if p.has_d:
+            v += f" + {lit(p.kd * p.n)} * ({ed} - x1)"
+        lo, hi = lit(p.lo), lit(p.hi)
+        if not p.limited:
+            out = [f"y0 = {v}"] if u_fed(p) else ["y0 = x0"]
+        else:
+            out = [f"w3 = {v}" if u_fed(p) else "w3 = x0", f"y0 = {lo} if w3 < {lo} else {hi} if w3 > {hi} else w3"]
+        der = [f"w4 = {lit(p.ki)} * {ei}"]
+        if p.mode == "clamping":
+            der.append(f"dx0 = 0.0 if (w3 > {hi} and w4 > 0) or (w3 < {lo} and w4 < 0) else w4")
+        elif p.mode == "back_calculation":
+            der.append(f"dx0 = w4 + {lit(p.kb)} * (({lo} if w3 < {lo} else {hi} if w3 > {hi} else w3) - w3)")
+        else:
+            der.append("dx0 = w4")
+        if p.has_d:
+            der.append(f"dx1 = {lit(p.n)} * ({ed} - x1)")
+        # the derivative may run without the output (when nothing in the loop reads it): self-contained
+        need_v = p.mode != "none"
+        return Kernel(output=tuple((errors if u_fed(p) else []) + out),
+                      derivative=tuple(errors + ([f"w3 = {v}"] if need_v else []) + der))
 
     def update(self, t, x, u, p):
         v, rate, d, ed = self._sampled(x, u, p)
@@ -223,6 +245,11 @@ class PID(Block):
         else:
             A, B, C, D = np.zeros((1, 1)), p.ki * wi, np.ones((1, 1)), p.kp * wp
         return A, B, C, D
+
+
+def u_fed(p) -> bool:
+    """Whether a continuous PID's output reads its input (otherwise output() gets u = None)."""
+    return p.kp != 0.0 or p.kd != 0.0
 
 
 TAU_FORM = ("tau_lead", "alpha", "tau_lag", "beta")

@@ -7,6 +7,7 @@ from functools import reduce
 import numpy as np
 
 from gflow.block import Block, Param, Port
+from gflow.kernel import Kernel, lit
 from gflow.params import FLOAT, INT, STR, VECTOR
 
 
@@ -40,6 +41,9 @@ class Gain(Block):
 
     def output(self, t, x, u, p):
         return p.k * u[0]
+
+    def kernel(self, p):
+        return Kernel(output=(f"y0 = {lit(p.k)} * u0",))
 
     def linearize(self, p):
         return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[p.k]])
@@ -76,6 +80,11 @@ class Sum(Block):
         for i in p.minus:
             y = y - u[i]
         return y
+
+    def kernel(self, p):
+        if p.two:
+            return Kernel(output=(f"y0 = u0 {p.two[1]} u1",))
+        return Kernel(output=("y0 = 0.0" + "".join(f" + u{i}" for i in p.plus) + "".join(f" - u{i}" for i in p.minus),))
 
     def linearize(self, p):
         n = len(p.signs)
@@ -120,6 +129,11 @@ class Product(Block):
         with np.errstate(divide="ignore", invalid="ignore"):  # IEEE results; the engine reports Inf/NaN
             return np.divide(num, den)
 
+    def kernel(self, p):
+        if p.div:  # a float division by zero raises where numpy gives Inf: keep the method
+            return None
+        return Kernel(output=("y0 = " + " * ".join(f"u{i}" for i in p.mul),))
+
 
 class Abs(Block):
     """The absolute value: y = |u|."""
@@ -131,6 +145,9 @@ class Abs(Block):
     def output(self, t, x, u, p):
         return np.abs(u[0])
 
+    def kernel(self, p):
+        return Kernel(output=("y0 = abs(u0)",))
+
 
 class Sign(Block):
     """The sign of the input: y = -1 for u < 0, 0 for u = 0, +1 for u > 0."""
@@ -141,6 +158,10 @@ class Sign(Block):
 
     def output(self, t, x, u, p):
         return np.sign(u[0])
+
+    def kernel(self, p):
+        # NaN fails every comparison and comes out as itself, as from np.sign
+        return Kernel(output=("y0 = 1.0 if u0 > 0.0 else -1.0 if u0 < 0.0 else 0.0 if u0 == 0.0 else u0",))
 
 
 class MinMax(Block):
@@ -166,6 +187,14 @@ class MinMax(Block):
             return u[0]
         return reduce(p.ufunc, u)
 
+    def kernel(self, p):
+        # a NaN candidate wins, as with np.minimum/np.maximum
+        op = "<=" if p.function == "min" else ">="
+        lines = ["y0 = u0"]
+        for i in range(1, p.n):
+            lines.append(f"y0 = y0 if (y0 {op} u{i} or y0 != y0) else u{i}")
+        return Kernel(output=tuple(lines))
+
 
 class Bias(Block):
     """Adds a constant: y = u + bias."""
@@ -177,6 +206,9 @@ class Bias(Block):
 
     def output(self, t, x, u, p):
         return u[0] + p.bias
+
+    def kernel(self, p):
+        return Kernel(output=(f"y0 = u0 + {lit(p.bias)}",))
 
 
 def _pow10(v):
@@ -231,3 +263,9 @@ class Polynomial(Block):
 
     def output(self, t, x, u, p):
         return np.polyval(p.coefficients, u[0])
+
+    def kernel(self, p):
+        y = "0.0"  # Horner from 0, as np.polyval
+        for c in np.ravel(p.coefficients) if np.ndim(p.coefficients) == 1 else [p.coefficients]:
+            y = f"({y}) * u0 + {lit(c)}"
+        return Kernel(output=(f"y0 = {y}",))

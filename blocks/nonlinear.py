@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from gflow.block import MAJOR, Block, Param, Port
+from gflow.kernel import Kernel, lit
 from gflow.params import BOOL, FLOAT, STR, VECTOR
 from gflow.numeric import clip
 
@@ -16,6 +17,11 @@ from gflow.numeric import clip
 # A rate of inf ("no limit") times a time step of 0 would be NaN: inf rates are capped to a
 # finite rate no signal reaches, whose product with any step is still finite or +-inf.
 RATE_CAP = 1e300
+
+
+def clip_kernel(y: str, v: str, lo, hi) -> str:
+    """The kernel statement y = clip(v, lo, hi), as numeric.clip's scalar path (NaN passes through)."""
+    return f"{y} = {lit(lo)} if {v} < {lit(lo)} else {lit(hi)} if {v} > {lit(hi)} else {v}"
 
 
 def _order_check(p, low: str, high: str):
@@ -41,6 +47,9 @@ class Saturation(Block):
     def output(self, t, x, u, p):
         return clip(u[0], p.lower, p.upper)
 
+    def kernel(self, p):
+        return Kernel(output=(clip_kernel("y0", "u0", p.lower, p.upper),))
+
 
 class DeadZone(Block):
     """Zero inside [lower, upper]; outside it the input minus the nearer edge: u - upper above, u - lower below."""
@@ -59,6 +68,9 @@ class DeadZone(Block):
     def output(self, t, x, u, p):
         v = u[0]
         return v - clip(v, p.lower, p.upper)
+
+    def kernel(self, p):
+        return Kernel(output=(clip_kernel("w0", "u0", p.lower, p.upper), "y0 = u0 - w0"))
 
 
 class RateLimiter(Block):

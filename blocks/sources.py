@@ -9,6 +9,7 @@ import os
 import numpy as np
 
 from gflow.block import Block, Param, Port
+from gflow.kernel import Kernel, lit
 from gflow.params import FLOAT, INT, OPT_FLOAT, OPT_PATH, OPT_STR, OPT_VECTOR, STR
 
 TWO_PI = 2.0 * math.pi
@@ -49,6 +50,9 @@ class Constant(Block):
     def output(self, t, x, u, p):
         return p.value
 
+    def kernel(self, p):
+        return Kernel(output=(f"y0 = {lit(p.value)}",))
+
 
 class Step(Block):
     """A step: `initial` before t_step, `final` from t_step on."""
@@ -65,6 +69,9 @@ class Step(Block):
 
     def output(self, t, x, u, p):
         return _pick(t >= p.t_step, p.final, p.initial)
+
+    def kernel(self, p):
+        return Kernel(output=(f"y0 = {lit(p.final)} if t >= {lit(p.t_step)} else {lit(p.initial)}",))
 
     def breakpoints(self, p, stop):
         return np.ravel(p.t_step).tolist()
@@ -85,6 +92,10 @@ class Ramp(Block):
 
     def output(self, t, x, u, p):
         return p.initial + p.slope * _positive_part(t - p.t_start)
+
+    def kernel(self, p):
+        return Kernel(output=(f"w0 = t - {lit(p.t_start)}",
+                              f"y0 = {lit(p.initial)} + {lit(p.slope)} * (w0 if w0 > 0.0 else 0.0)"))
 
     def breakpoints(self, p, stop):
         return np.ravel(p.t_start).tolist()  # a kink: the solver should not step across it
@@ -110,6 +121,9 @@ class Sine(Block):
 
     def output(self, t, x, u, p):
         return p.offset + p.amplitude * np.sin(p.omega * t + p.phase)
+
+    def kernel(self, p):
+        return Kernel(output=(f"y0 = {lit(p.offset)} + {lit(p.amplitude)} * sin({lit(p.omega)} * t + {lit(p.phase)})",))
 
 
 class Pulse(Block):

@@ -300,7 +300,7 @@ def make_batch(checked: CheckedDiagram, group: list[Prepared]) -> tuple[BatchedS
     """The group's compiled batch and its plan (from the first variant: all share the structure)."""
     plan = build_plan(_with_infos(checked, group[0].infos))
     stacked = {i: stack_params([pv.infos[i] for pv in group]) for i in group[0].infos}
-    base = compile_plan(plan, params=stacked)
+    base = compile_plan(plan, params=stacked, fused=False)
     system = object.__new__(BatchedSystem)
     system.__dict__.update(base.__dict__)
     B = len(group)

@@ -24,6 +24,10 @@ How to add a block type (one class in one module of blocks/):
    with numpy ufuncs so a batch of variants (arrays) runs through the same code.
 7. Sources with discontinuities in time list them in `breakpoints(p, stop)` so variable-step
    solvers land on them.
+8. Optionally, for speed: `kernel(p)` returns the same arithmetic as statements on Python
+   floats (gflow/kernel.py says which names and operations a kernel may use), fused into a
+   single run's compiled functions in place of the method calls. Blocks with sampled or
+   MAJOR state keep their methods. The contract test checks every kernel against the methods.
 
 The class is checked when it is defined (`__init_subclass__`) and registered in REGISTRY.
 """
@@ -250,6 +254,14 @@ class Block:
 
     def breakpoints(self, p: Params, stop: float) -> Iterable[float]:
         return ()
+
+    def kernel(self, p: Params):
+        """This block's Kernel for one run with parameters p, or None: it is called through its methods."""
+        return None
+
+    def vector_valued(self, p: Params) -> bool:
+        """True when an output carries a vector (state_space with q > 1): blocks it feeds keep their methods."""
+        return False
 
     def linearize(self, p: Params):
         """(A, B, C, D) of the block about its operating point (linear blocks: exact).

@@ -5,6 +5,11 @@ signals in local variables: no dict lookups, graph walks or per-block objects pe
 The code is generated from the plan's indices only (never from diagram text), so nothing a
 user writes is executed. States may carry a trailing batch axis: x has shape (n_x,) or
 (n_x, n_variants), and every block method is written with numpy broadcasting.
+
+A single run (fused=True, the default) is compiled with the blocks' kernels (gflow/kernel.py):
+a block that has one contributes its arithmetic on floats in place of the calls, the state
+arrives unpacked into floats q0, q1, ... and the derivatives leave as one array. A batch
+(fused=False) calls every block's methods, which broadcast over the variants.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from typing import Callable
 import numpy as np
 
 from .block import MAJOR, Params
+from .kernel import HELPERS, Kernel, NotScalar, rename
 from .plan import ExecutionPlan
 
 
@@ -72,10 +78,34 @@ def _initial_x(plan: ExecutionPlan) -> np.ndarray:
 class _Gen:
     """Emits the code of one evaluation mode of the plan."""
 
-    def __init__(self, plan: ExecutionPlan, held_index: dict):
+    def __init__(self, plan: ExecutionPlan, held_index: dict, kernels: dict[int, Kernel] | None = None):
         self.plan = plan
         self.atoms = plan.checked.atoms
         self.held_index = held_index
+        self.kernels = kernels or {}
+
+    def kernel_names(self, i: int) -> dict[str, str]:
+        """Block i's kernel names -> the generated function's locals."""
+        info = self.atoms[i].info
+        names = {f"u{k}": self.sig(*d) for k, d in enumerate(self.atoms[i].drivers) if d is not None}
+        names.update({f"y{j}": self.sig(i, j) for j in range(len(info.outputs))})
+        if i in self.plan.x_slices:
+            a, b = self.plan.x_slices[i]
+            names.update({f"x{k}": f"q{a + k}" for k in range(b - a)})
+            names.update({f"dx{k}": f"d{a + k}" for k in range(b - a)})
+        names.update({f"w{k}": f"w{i}_{k}" for k in range(16)})
+        return names
+
+    def kernel_lines(self, i: int, what: str) -> list[str]:
+        names = self.kernel_names(i)
+        return [f"{rename(line, names)}  # K{i} {what}" for line in getattr(self.kernels[i], what)]
+
+    def derivative(self, i: int) -> list[str]:
+        """The statements leaving block i's derivatives in d<a>..d<b-1>."""
+        if i in self.kernels:
+            return self.kernel_lines(i, "derivative")
+        a, b = self.plan.x_slices[i]
+        return ["".join(f"d{k}, " for k in range(a, b)) + f"= D{i}(t, xs{i}, {self.inputs_arg(i)}, P{i})"]
 
     def sig(self, i: int, j: int) -> str:
         return f"s{self.plan.signal_index[(i, j)]}"
@@ -126,6 +156,9 @@ class _Gen:
             if self.plan.kind(i) == "discrete" and i not in fresh:
                 lines.append(f"{lhs} = " + ", ".join(f"H[{self.held_index[(i, j)]}]" for j in range(len(outs))))
                 continue
+            if i in self.kernels:
+                lines.extend(self.kernel_lines(i, "output"))
+                continue
             u = self.inputs_arg(i) if info.feedthrough else "None"
             lines.append(f"{lhs} = O{i}(t, {self.state_arg(i)}, {u}, P{i})")
             if self.plan.kind(i) == "discrete":
@@ -138,19 +171,56 @@ class _Gen:
 
 
 _VIEW = re.compile(r"\bxs(\d+)\b")
+_FLOAT = re.compile(r"\bq(\d+)\b")
 
 
-def _function(name: str, args: str, body: list[str], x_slices: dict | None = None) -> str:
-    """A generated function; the state views it uses (xs<i> = x[a:b]) are taken once at its top."""
+def _function(name: str, args: str, body: list[str], x_slices: dict | None = None, n_x: int = 0) -> str:
+    """A generated function; the state views it uses (xs<i> = x[a:b]) are taken once at its top,
+    and, when kernels read the state as floats (q<k>), the state is unpacked there too."""
     used = sorted({int(m) for line in body for m in _VIEW.findall(line)})
     views = [f"xs{i} = x[{x_slices[i][0]}:{x_slices[i][1]}]" for i in used] if x_slices else []
+    if any(_FLOAT.search(line) for line in body):
+        views.append("".join(f"q{k}, " for k in range(n_x)) + "= x.tolist()")
     return f"def {name}({args}):\n" + "".join(f"    {line}\n" for line in (views + body or ["pass"]))
 
 
-def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None) -> CompiledSystem:
-    """Generate and compile the evaluation functions; params overrides blocks' prepared params."""
+def block_kernels(plan: ExecutionPlan, params: dict[int, Params]) -> dict[int, Kernel]:
+    """The kernels of the blocks that have one for these (scalar) parameters; the others are called.
+
+    Kernels compute on floats: a block fed by a vector signal (a state_space with several
+    outputs, or anything downstream of one) keeps its methods, as does a block whose state
+    is sampled or MAJOR (it lives in Z and its methods update it).
+    """
     atoms = plan.checked.atoms
-    ns: dict = {"empty_like": np.empty_like, "np": np}
+    vector = {i for i, a in enumerate(atoms) if a.info.block.vector_valued(params[i])}
+    grew = True
+    while grew:  # vectors flow through whatever they feed
+        grew = False
+        for i, a in enumerate(atoms):
+            if i not in vector and any(d is not None and d[0] in vector for d in a.drivers):
+                vector.add(i)
+                grew = True
+    out = {}
+    for i, a in enumerate(atoms):
+        if i in plan.z_slices or i in vector:
+            continue
+        try:
+            k = a.info.block.kernel(params[i])
+        except NotScalar:
+            k = None
+        if k is not None:
+            out[i] = k
+    return out
+
+
+def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *,
+                 fused: bool = True) -> CompiledSystem:
+    """Generate and compile the evaluation functions; params overrides blocks' prepared params.
+
+    fused: for single runs, with the blocks' kernels; False for a batch (states of shape (n_x, B)).
+    """
+    atoms = plan.checked.atoms
+    ns: dict = {"empty_like": np.empty_like, "np": np, "array": np.array, **HELPERS}
     held_index: dict[tuple[int, int], int] = {}
     for i in range(len(atoms)):
         if plan.kind(i) == "discrete":
@@ -165,7 +235,8 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None) -
     Z = _initial_z(plan)
     H: list = [0.0] * len(held_index)
     ns["Z"], ns["H"] = Z, H
-    gen = _Gen(plan, held_index)
+    P = {i: ns[f"P{i}"] for i in range(len(atoms))}
+    gen = _Gen(plan, held_index, block_kernels(plan, P) if fused else None)
     sig_of = plan.checked.signals
     log_names = list(plan.checked.log)
     log_atoms = [sig_of[n][0] for n in log_names]
@@ -174,15 +245,21 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None) -
     cont = sorted(plan.x_slices)
     need = gen.closure(gen.driver_atoms(cont), set())
     body = gen.outputs(need, set())
-    body.append("dx = empty_like(x)")
-    for i in cont:
-        a, b = plan.x_slices[i]
-        body.append(f"dx[{a}:{b}] = D{i}(t, xs{i}, {gen.inputs_arg(i)}, P{i})")
-    body.append("return dx")
-    src = {"rhs": _function("rhs", "t, x", body, plan.x_slices)}
+    if fused:
+        for i in cont:
+            body.extend(gen.derivative(i))
+        body.append("return array((" + "".join(f"d{k}, " for k in range(plan.n_x)) + "), float)")
+    else:
+        body.append("dx = empty_like(x)")
+        for i in cont:
+            a, b = plan.x_slices[i]
+            body.append(f"dx[{a}:{b}] = D{i}(t, xs{i}, {gen.inputs_arg(i)}, P{i})")
+        body.append("return dx")
+    n_x = plan.n_x
+    src = {"rhs": _function("rhs", "t, x", body, plan.x_slices, n_x)}
 
     need = gen.closure(log_atoms, set())
-    src["signals"] = _function("signals", "t, x", gen.outputs(need, set()) + [log_tuple], plan.x_slices)
+    src["signals"] = _function("signals", "t, x", gen.outputs(need, set()) + [log_tuple], plan.x_slices, n_x)
 
     need = gen.closure(gen.driver_atoms(plan.major), set())
     body = gen.outputs(need, set())
@@ -190,11 +267,11 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None) -
         if i in plan.z_slices:
             a, b = plan.z_slices[i]
             body.append(f"Z[{a}:{b}] = U{i}(t, Z[{a}:{b}], {gen.inputs_arg(i)}, P{i})")
-    src["major_update"] = _function("major_update", "t, x", body, plan.x_slices)
+    src["major_update"] = _function("major_update", "t, x", body, plan.x_slices, n_x)
 
     every = set(range(len(atoms)))
     fresh = {i for i in every if plan.kind(i) == "discrete"}
-    src["init"] = _function("init", "t, x", gen.outputs(every, fresh) + [log_tuple], plan.x_slices)
+    src["init"] = _function("init", "t, x", gen.outputs(every, fresh) + [log_tuple], plan.x_slices, n_x)
 
     fns = {}
     for name, code in src.items():
@@ -219,7 +296,7 @@ def _build_hit(sys: CompiledSystem, rates: frozenset) -> Callable:
                 body.append(f"Z[{a}:{b}] = U{i}(t, Z[{a}:{b}], {gen.inputs_arg(i)}, P{i})")
     body.append(sys._log_tuple)  # type: ignore[attr-defined]
     key = "hit_" + "_".join(str(plan.rates.index(r)) for r in sorted(rates))
-    code = _function(key, "t, x", body, plan.x_slices)
+    code = _function(key, "t, x", body, plan.x_slices, plan.n_x)
     sys.source[key] = code
     exec(compile(code, f"<gflow plan: {key}>", "exec"), sys._namespace)
     return sys._namespace[key]

@@ -17,3 +17,4 @@ def ctrl_c_after_half_a_second(monkeypatch):
             raise KeyboardInterrupt
         return real(self, t, x, u, p)
     monkeypatch.setattr(blocks.math.Gain, "output", interrupting)
+    monkeypatch.setattr(blocks.math.Gain, "kernel", lambda self, p: None)  # so that the method runs

@@ -447,6 +447,7 @@ def test_a_block_that_raises_gives_block_t_u_and_x(tmp_path, monkeypatch, solver
             raise ValueError("broken")
         return real(self, t, x, u, p)
     monkeypatch.setattr(blocks.continuous.Integrator, "derivative", failing)
+    monkeypatch.setattr(blocks.continuous.Integrator, "kernel", lambda self, p: None)  # the method runs
     r = model(tmp_path, f"""\
         gflow: 1
         simulation: {{stop: 1.0, solver: {solver}, step: 0.1}}
@@ -471,6 +472,7 @@ def test_an_output_that_raises_is_named_too(tmp_path, monkeypatch):
     def failing(self, t, x, u, p):
         raise ZeroDivisionError("float division by zero")
     monkeypatch.setattr(blocks.math.Gain, "output", failing)
+    monkeypatch.setattr(blocks.math.Gain, "kernel", lambda self, p: None)
     r = model(tmp_path, """\
         gflow: 1
         simulation: {stop: 1.0, solver: rk4, step: 0.1}
@@ -482,6 +484,24 @@ def test_an_output_that_raises_is_named_too(tmp_path, monkeypatch):
         """).run()
     assert isinstance(r.error, BlockRuntimeError) and r.error.block == "g" and r.error.u == (2.0,)
     assert r.error.t == 0.0 and len(r.t) == 0
+
+
+def test_a_kernel_that_raises_is_named_like_a_method(tmp_path, monkeypatch):
+    """A block's kernel is pasted into the generated code; an exception there still names the block."""
+    from gflow.kernel import Kernel
+    monkeypatch.setattr(blocks.math.Gain, "kernel", lambda self, p: Kernel(output=("y0 = u0 / 0.0",)))
+    r = model(tmp_path, """\
+        gflow: 1
+        simulation: {stop: 1.0, solver: rk4, step: 0.1}
+        blocks:
+          c: {type: constant, value: 2.0}
+          g: {type: gain, k: 3.0}
+        wires:
+          - c -> g
+        """).run()
+    e = r.error
+    assert isinstance(e, BlockRuntimeError) and e.block == "g" and e.u == (2.0,)
+    assert "output raised ZeroDivisionError" in str(e)
 
 
 def test_ctrl_c_keeps_what_was_logged(tmp_path, ctrl_c_after_half_a_second):

@@ -354,3 +354,94 @@ def test_linear_block_linearize_is_exact(tname, raw):
         advance, what = _state_step(info)
         np.testing.assert_allclose(advance(0.0, x, tuple(u), p), A @ x + B @ u, rtol=1e-10, atol=1e-12,
                                    err_msg=f"{tname}: {what} != A x + B u")
+
+
+# --- kernels (gflow/kernel.py): the fused single-run code must compute what the methods do ----
+
+KERNEL_VARIANTS: dict[str, list[dict]] = {
+    "step": [{"t_step": 0.37, "initial": -2.0, "final": 3.0}],
+    "ramp": [{"slope": -2.0, "t_start": 0.2, "initial": 1.0}],
+    "sine": [{"amplitude": 2.0, "frequency": 3.0, "phase": 0.5, "offset": -1.0}],
+    "sum": [{"signs": "+-"}, {"signs": "-+-+"}],
+    "product": [{"ops": "***"}, {"ops": "*/"}],
+    "min_max": [{"function": "max", "n": 3}, {"function": "min", "n": 1}],
+    "saturation": [{"lower": -np.inf, "upper": 0.5}],
+    "polynomial": [{"coefficients": [2.0]}],
+    "transfer_function": [{"num": [1.0, 0.0, 0.0, 2.0], "den": [2.0, 0.0, 3.0, 1.0]}],
+}
+KERNEL_TIMES = (0.0, 0.2, 0.37, 0.9, 2.5)
+
+
+def _kernel_function(kernel, what: str, n_in: int, n_x: int, n_out: int):
+    """The kernel's statements for `what` as a function (t, u, x) -> tuple, under the names it was written with."""
+    from gflow.kernel import HELPERS, rename
+    names = {f"u{k}": f"u{k}" for k in range(n_in)} | {f"x{k}": f"x{k}" for k in range(n_x)}
+    names |= {f"y{k}": f"y{k}" for k in range(n_out)} | {f"dx{k}": f"dx{k}" for k in range(n_x)}
+    names |= {f"w{k}": f"w{k}" for k in range(16)}
+    result = [f"y{k}" for k in range(n_out)] if what == "output" else [f"dx{k}" for k in range(n_x)]
+    body = [rename(line, names) for line in getattr(kernel, what)]  # unknown names raise here
+    src = ("def f(t, u, x):\n"
+           + "".join(f"    u{k} = u[{k}]\n" for k in range(n_in))
+           + "".join(f"    x{k} = x[{k}]\n" for k in range(n_x))
+           + "".join(f"    {line}\n" for line in body)
+           + "    return (" + "".join(f"{r}, " for r in result) + ")\n")
+    ns = dict(HELPERS)
+    exec(compile(src, f"<kernel {what}>", "exec"), ns)
+    return ns["f"]
+
+
+def _kernel_cases():
+    return [(t, raw) for t, raw in variants(RUNNABLE) + [(t, v) for t, vs in KERNEL_VARIANTS.items() for v in vs]]
+
+
+@pytest.mark.parametrize("tname,raw", _kernel_cases())
+def test_kernel_computes_what_the_methods_do(tname, raw):
+    """Outputs and derivatives of the kernel equal the methods' at random states, inputs and times
+    (to rounding: a dot product may sum in another order), and a NaN input stays NaN."""
+    info = instance(tname, raw)
+    blk, p = info.block, info.params
+    kernel = blk.kernel(p)
+    if kernel is None:
+        return
+    assert info.timing is None or info.n_states == 0, f"{tname}: a kernel for a block with sampled/MAJOR state"
+    n_in, n_x, n_out = len(info.inputs), info.n_states, len(info.outputs)
+    out_f = _kernel_function(kernel, "output", n_in, n_x, n_out)
+    der_f = _kernel_function(kernel, "derivative", n_in, n_x, n_out) if n_x else None
+    assert n_x == 0 or kernel.derivative, f"{tname}: a kernel with states needs derivative statements"
+    rng = np.random.default_rng(11)
+    # random points, then the edges: states and inputs exactly at the block's limits, pushed both ways
+    edges = [float(v) for k, v in (raw or {}).items() if k in ("lower", "upper") and np.isfinite(v)]
+    cases = [(KERNEL_TIMES[k % len(KERNEL_TIMES)], 3.0 * rng.standard_normal(n_in),
+              info.x0 + 2.0 * rng.standard_normal(n_x)) for k in range(12)]
+    cases += [(0.5, np.full(n_in, s * 1.0 if which else e), np.full(n_x, e))
+              for e in edges for s in (-1.0, 1.0) for which in (True, False)]
+    for t, u, x in cases:
+        u = tuple(float(v) for v in u)
+        x = x if n_x else None
+        xs = x.tolist() if n_x else []
+        want = blk.output(t, None if x is None else x.copy(), u if info.feedthrough else None, p)
+        want = want if isinstance(want, tuple) else (want,)
+        got = out_f(t, u, xs)
+        assert all(isinstance(g, (float, int)) for g in got), f"{tname}: kernel output is not a float: {got}"
+        np.testing.assert_allclose(np.asarray(got, float), np.asarray(want, float), rtol=1e-13, atol=1e-13,
+                                   err_msg=f"{tname} {raw}: kernel output at t={t}, u={u}, x={xs}")
+        if n_x:
+            dwant = blk.derivative(t, x.copy(), u, p)
+            np.testing.assert_allclose(np.asarray(der_f(t, u, xs), float), np.asarray(dwant, float),
+                                       rtol=1e-13, atol=1e-13, err_msg=f"{tname} {raw}: kernel derivative")
+    if n_in and info.feedthrough:
+        u = (np.nan,) * n_in
+        xs = info.x0.tolist() if n_x else []
+        want = blk.output(0.5, info.x0.copy() if n_x else None, u, p)
+        want = want if isinstance(want, tuple) else (want,)
+        got = out_f(0.5, u, xs)
+        assert np.array_equal(np.isnan(np.asarray(want, float)), np.isnan(np.asarray(got, float))), \
+            f"{tname}: a NaN input gives {want} from the methods but {got} from the kernel"
+
+
+@pytest.mark.parametrize("tname", ["constant", "step", "gain", "sum", "saturation", "integrator",
+                                   "transfer_function", "pid", "lead_lag", "zpk", "state_space"])
+def test_the_hot_blocks_have_kernels(tname):
+    """The blocks of the usual loops are fused in single runs (the speed of `gflow run` depends on it)."""
+    info = instance(tname, example(tname))
+    assert info.block.kernel(info.params) is not None

@@ -1,0 +1,74 @@
+"""Kernels: a block's behaviour as straight-line statements on Python floats, fused into one run's hot path.
+
+A block's pure methods are written with numpy so that one code path runs a single run and a
+batch of variants alike. For a single run that costs one Python call and a few small arrays
+per block and per derivative evaluation, several times the arithmetic itself. A block may
+therefore also give its `kernel(p)`: the same arithmetic as statements on floats, which
+compile.py pastes, renamed, into one generated function per evaluation mode (the way
+Simulink Coder inlines a block's TLC template). Blocks without a kernel are called as before,
+in the same function; the contract test checks every kernel against the block's methods.
+
+Names a kernel may use: `t` (time), `u0, u1, ...` (inputs), `x0, x1, ...` (its state),
+`y0, y1, ...` (its outputs, which `output` assigns), `dx0, dx1, ...` (its derivatives, which
+`derivative` assigns), `w0, w1, ...` (its temporaries), and the helpers of HELPERS.
+Parameter values enter as literals written by `lit`. The arithmetic is limited to what
+cannot raise on floats where numpy would return inf or nan: +, -, *, division by a non-zero
+literal, comparisons and conditional expressions (no `/` by a signal, no `**`, no `math.exp`).
+NaN must propagate as it does through the numpy methods (write `a if a > b else b`, whose
+comparison is False for NaN, in the order that keeps a NaN input).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from numbers import Real
+
+HELPERS = {"sin": math.sin, "cos": math.cos, "INF": math.inf, "NAN": math.nan}
+NAME = re.compile(r"\b(dx|u|x|y|w)(\d+)\b")
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """Statements computing a block's outputs and, for continuous blocks, its derivatives."""
+
+    output: tuple[str, ...] = ()
+    derivative: tuple[str, ...] = ()
+
+
+class NotScalar(Exception):
+    """A parameter is not one number (a batch of variants): the block runs through its methods."""
+
+
+def lit(v) -> str:
+    """A number as Python source that evaluates to exactly that float (inf and nan by name)."""
+    if isinstance(v, bool) or not isinstance(v, Real):
+        try:
+            if getattr(v, "ndim", 1) != 0:
+                raise NotScalar(repr(v))
+        except TypeError:
+            raise NotScalar(repr(v)) from None
+    f = float(v)
+    if math.isnan(f):
+        return "NAN"
+    if math.isinf(f):
+        return "INF" if f > 0 else "(-INF)"
+    return f"({f!r})" if f < 0 else repr(f)
+
+
+def poly(terms) -> str:
+    """sum of coef * name over (coef, name) pairs, zero coefficients left out, in the given order."""
+    parts = [f"{lit(c)} * {n}" for c, n in terms if float(c) != 0.0]
+    return " + ".join(parts) if parts else "0.0"
+
+
+def rename(line: str, names: dict[str, str]) -> str:
+    """The statement with its kernel names replaced (names maps 'u0' -> 's3', ...)."""
+    def sub(m: re.Match) -> str:
+        key = m.group(0)
+        try:
+            return names[key]
+        except KeyError:
+            raise ValueError(f"kernel statement uses '{key}', which this block does not have: {line!r}") from None
+    return NAME.sub(sub, line)

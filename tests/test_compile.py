@@ -1,0 +1,113 @@
+"""The compiled hot path: a single run's fused code (block kernels) against the method calls a batch uses."""
+
+from __future__ import annotations
+
+import glob
+import os
+
+import numpy as np
+import pytest
+
+import gflow
+from gflow.compile import compile_plan
+from gflow.simulate import simulate
+
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+DIAGRAMS = sorted(glob.glob(os.path.join(ROOT, "diagrams", "*.yaml")))
+
+
+def both(path: str):
+    model = gflow.load(path)
+    return model, compile_plan(model.plan, fused=True), compile_plan(model.plan, fused=False)
+
+
+@pytest.mark.parametrize("diagram", DIAGRAMS, ids=os.path.basename)
+def test_fused_and_called_code_give_the_same_run(diagram):
+    """Every example diagram, run with kernels and with the methods only: the same logged signals
+    and steps, to rounding. A dot product may round differently; a fixed step keeps that at
+    rounding level, while an adaptive run may then take a step more or less near a kink
+    (maglev_pid's saturation: about 4e-5 of the signal's range), well inside the accuracy
+    its tolerances give."""
+    model, fused, called = both(diagram)
+    a = simulate(fused, model.settings)
+    b = simulate(called, model.settings)
+    assert a.ok and b.ok, (a.error, b.error)
+    np.testing.assert_array_equal(a.t, b.t)
+    adaptive = model.settings.resolved().tableau.adaptive
+    if adaptive:
+        assert abs(a.stats.steps - b.stats.steps) <= 0.002 * b.stats.steps
+    else:
+        assert a.stats.steps == b.stats.steps
+    tol = 1e-3 if adaptive else 1e-11
+    for name in a.names:
+        scale = max(1.0, float(np.max(np.abs(b[name]))))
+        np.testing.assert_allclose(a[name], b[name], rtol=0, atol=tol * scale, err_msg=name)
+
+
+@pytest.mark.parametrize("diagram", DIAGRAMS, ids=os.path.basename)
+def test_fused_functions_equal_the_called_ones_at_random_states(diagram):
+    model, fused, called = both(diagram)
+    rng = np.random.default_rng(5)
+    for t in (0.0, 0.013, 0.5, 1.7):
+        x = fused.reset() + rng.standard_normal(model.plan.n_x)
+        called.reset()
+        np.testing.assert_allclose(fused.rhs(t, x.copy()), called.rhs(t, x.copy()), rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(fused.signals(t, x.copy()), float),
+                                   np.asarray(called.signals(t, x.copy()), float), rtol=1e-12, atol=1e-9)
+
+
+def test_the_maglev_loop_is_one_function_of_floats():
+    """No block is called in the maglev PID loop's right-hand side: every one has a kernel."""
+    model = gflow.load(os.path.join(ROOT, "diagrams", "maglev_pid.yaml"))
+    src = model.system.source["rhs"]
+    assert "= x.tolist()" in src and "return array((" in src
+    for prefix in ("O", "D"):
+        assert not any(f"{prefix}{i}(" in src for i in range(len(model.plan.checked.atoms))), src
+
+
+def test_a_block_without_kernel_is_called_among_fused_ones(tmp_path):
+    """math_function has no kernel (exp may overflow): it is called, its neighbours are fused."""
+    p = tmp_path / "mixed.yaml"
+    p.write_text("""\
+gflow: 1
+simulation: {stop: 1.0, solver: rk4, step: 0.01}
+blocks:
+  c: {type: constant, value: -0.5}
+  f: {type: math_function, function: exp}
+  i: {type: integrator}
+  g: {type: gain, k: 2.0}
+wires:
+  - c -> f
+  - f -> i
+  - i -> g
+log: [g.y]
+""")
+    model = gflow.load(str(p))
+    src = model.system.source["rhs"]
+    assert "O1(" in src and "# K0 output" in src and "# K2 derivative" in src
+    r = model.run()
+    np.testing.assert_allclose(r["g.y"], 2.0 * np.exp(-0.5) * r.t, rtol=1e-12)
+
+
+def test_a_vector_signal_keeps_the_blocks_it_feeds_on_their_methods(tmp_path):
+    """A state_space with two outputs carries a vector: the gain it feeds must not run as float code."""
+    p = tmp_path / "vec.yaml"
+    p.write_text("""\
+gflow: 1
+simulation: {stop: 1.0, solver: rk4, step: 0.01}
+blocks:
+  c: {type: constant, value: 1.0}
+  s: {type: state_space, a: [[-1.0]], b: [[1.0]], c: [[1.0], [2.0]]}
+  g: {type: gain, k: 3.0}
+wires:
+  - c -> s
+  - s -> g
+log: [g.y]
+""")
+    model = gflow.load(str(p))
+    assert "O2(" in model.system.source["signals"]
+    r = model.run()
+    assert r.ok, r.error
+    want = 3.0 * (1.0 - np.exp(-r.t))
+    np.testing.assert_allclose(np.asarray(r["g.y"])[:, 0], want, rtol=1e-7)
+    np.testing.assert_allclose(np.asarray(r["g.y"])[:, 1], 2.0 * want, rtol=1e-7)
