@@ -183,6 +183,14 @@ def test_check_ok_exits_0_and_can_print_the_plan(capsys, diagram):
     assert "evaluation order:" in out and "beam (transfer_function): x[0:1], continuous, no feedthrough" in out
 
 
+def test_check_can_print_the_generated_code(capsys, diagram):
+    """--code shows each block fused (its kernel, '# K<i>') or called (O<i>/D<i>)."""
+    status, out, err = gflow_cli(capsys, "check", diagram, "--code")
+    assert status == 0 and err == ""
+    assert "# --- rhs ---" in out and "def rhs(t, x):" in out and "= x.tolist()" in out
+    assert "2.0 * s" in out  # the gain's literal inside the fused code
+
+
 def test_check_warns_about_settings_a_command_line_solver_ignores(capsys, tmp_path):
     p = tmp_path / "a.yaml"
     p.write_text(LOOP.replace("solver: rk4, step: 0.01", "solver: rk45, rtol: 1.0e-6"))

@@ -16,6 +16,9 @@ def register(sub) -> None:
     add_set_option(p)
     add_target_options(p)
     p.add_argument("--plan", action="store_true", help="also print the execution plan")
+    p.add_argument("--code", action="store_true",
+                   help="also print the generated code of a single run (which blocks are fused as float "
+                        "kernels, which are called)")
     p.set_defaults(func=run)
 
 
@@ -44,6 +47,11 @@ def run(args) -> int:
               f"solver {checked.settings.solver})")
         if args.plan:
             print(plan.describe())
+        if args.code:
+            from ..compile import compile_plan
+            system = compile_plan(plan)
+            for name, src in system.source.items():
+                print(f"# --- {name} ---\n{src}")
     return status
 
 
