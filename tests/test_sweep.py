@@ -279,3 +279,10 @@ def test_plot_of_a_sweep(grow, tmp_path):
     assert cli.main(["plot", out, "--x", "k.k", "--y", "final", "-o", png2]) == 0
     assert open(png2, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
     assert cli.main(["plot", out, "-o", png2]) == 2
+
+
+def test_a_metric_axis_says_its_unit():
+    from gflow.sweep.metrics import metric_label
+    assert metric_label("beam.y.overshoot") == "beam.y.overshoot [%]"
+    assert metric_label("beam.y.settling") == "beam.y.settling [s]"
+    assert metric_label("beam.y.final") == "beam.y.final"  # in the signal's own units, which the CSV does not say

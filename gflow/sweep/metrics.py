@@ -14,6 +14,14 @@ from ..errors import UsageError, did_you_mean
 STEP_METRICS = {"rise": "rise_time", "settling": "settling_time", "overshoot": "overshoot",
                 "undershoot": "undershoot", "peak_time": "peak_time", "peak": "peak_value", "final": "final"}
 REFERENCE_METRICS = ("ess", "iae", "ise")  # |r - y_final|, integral of |r - y| dt, of (r - y)^2 dt
+# the unit of a metric that has one whatever the signal's (the others are in the signal's units)
+METRIC_UNITS = {"rise": "s", "settling": "s", "peak_time": "s", "overshoot": "%", "undershoot": "%"}
+
+
+def metric_label(column: str) -> str:
+    """An axis label for a metric column: 'beam.y.overshoot [%]'; as it is when the unit depends on the signal."""
+    unit = METRIC_UNITS.get(column.rsplit(".", 1)[-1])
+    return f"{column} [{unit}]" if unit else column
 
 
 @dataclass(frozen=True)

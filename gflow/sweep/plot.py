@@ -6,6 +6,7 @@ import math
 import os
 
 from ..errors import UsageError
+from .metrics import metric_label
 from .table import STATUS_OK, read_sweep, resolve_column, sweep_columns
 
 
@@ -45,7 +46,7 @@ def plot_sweep(rows: list[dict], x: str, y: str, path: str, *, params: list[str]
         else:
             ax.plot([r[x] for r in ok], [r[y] for r in ok], linestyle="none", marker="o", markersize=3, alpha=0.6)
         ax.set_xlabel(x)
-        ax.set_ylabel(y)
+        ax.set_ylabel(metric_label(y))
         notes = []
         if n_failed:
             notes.append(f"{n_failed} failed")
