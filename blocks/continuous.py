@@ -305,9 +305,16 @@ class ZPK(CompanionForm):
         return p
 
 
+def _matvec(M: np.ndarray, x):
+    """M @ x; a matrix stacked per variant of a batch, M (rows, cols, B), goes column by column."""
+    return np.einsum("ijb,jb->ib", M, x) if M.ndim == 3 else M @ x
+
+
 def _times(M: np.ndarray, v, vector: bool):
     """M @ v for a vector signal; M[:, 0] times a scalar (or batch) signal otherwise."""
-    return M @ v if vector else np.multiply.outer(M[:, 0], v)
+    if vector:
+        return _matvec(M, v)
+    return M[:, 0] * v if M.ndim == 3 else np.multiply.outer(M[:, 0], v)
 
 
 def ss_problems(p):
@@ -354,16 +361,21 @@ def ss_fix_b(p):
     return p
 
 
+def _plus(a: np.ndarray, b) -> np.ndarray:
+    """a + b where a may be a batch (k, B) and b one value per row (k,): an input the variants share."""
+    return a + b[:, None] if a.ndim == 2 and np.ndim(b) == 1 else a + b
+
+
 def ss_output(x, u, p):
-    y = p.c @ x
+    y = _matvec(p.c, x)
     if p.has_d:
-        y = y + _times(p.D, u[0], p.u_vector)
+        y = _plus(y, _times(p.D, u[0], p.u_vector))
     return y if p.y_vector else y[0]
 
 
 def ss_next(x, u, p):
     """A x + B u: the derivative (continuous) or the next state (discrete)."""
-    return p.a @ x + _times(p.b, u[0], p.u_vector)
+    return _plus(_matvec(p.a, x), _times(p.b, u[0], p.u_vector))
 
 
 def ss_params(a_unit: str = "") -> tuple[Param, ...]:

@@ -38,7 +38,8 @@ from .block import BlockInfo, Params, convert_params, instantiate
 from .check import CheckedDiagram
 from .compile import CompiledSystem, compile_plan
 from .errors import GflowError, UsageError, did_you_mean
-from .params import COMPLEX_VECTOR, FLOAT, INT, OPT_FLOAT, OPT_INT, OPT_VECTOR, VECTOR, ParamTypeError
+from .params import (COMPLEX_VECTOR, FLOAT, INT, MATRIX, OPT_FLOAT, OPT_INT, OPT_MATRIX, OPT_VECTOR, VECTOR,
+                     ParamTypeError)
 from .plan import build_plan
 from .results import Result
 from .settings import SimSettings
@@ -50,22 +51,28 @@ CHECK_TIME_FRACTIONS = (0.0, 0.37, 1.0)  # where in [start, stop] the consistenc
 CHECK_SEED = 20240601
 SCALAR_TYPES = (FLOAT, INT, OPT_FLOAT, OPT_INT)
 VECTOR_TYPES = (VECTOR, OPT_VECTOR, COMPLEX_VECTOR)
+MATRIX_TYPES = (MATRIX, OPT_MATRIX)
 
 
 # --- what is swept ------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class Target:
-    """One swept parameter as written ('beam.den[2]'): the atom, the parameter, the element."""
+    """One swept parameter as written ('beam.den[2]', 'ss.a[1][0]'): the atom, the parameter, the element.
+
+    index: None (the whole parameter), an int (an element of a list) or (row, column) of a matrix.
+    """
 
     key: str
     atom: int
     block: str
     param: str
-    index: int | None = None
+    index: int | tuple[int, int] | None = None
 
 
-_KEY = re.compile(r"(?P<block>[^\s\[\]=]+)\.(?P<param>[A-Za-z_]\w*)(?:\[(?P<index>-?\d+)\])?")
+# BLOCK.PARAM, then [i] for a list's element or [i][j] / [i, j] for a matrix's
+_KEY = re.compile(r"(?P<block>[^\s\[\]=]+)\.(?P<param>[A-Za-z_]\w*)"
+                  r"(?:\[\s*(?P<i>-?\d+)\s*(?:\]\s*\[|,)\s*(?P<j>-?\d+)\s*\]|\[\s*(?P<index>-?\d+)\s*\])?")
 
 
 def declared_values(checked: CheckedDiagram, atom: int) -> dict[str, Any]:
@@ -82,7 +89,8 @@ def resolve_targets(checked: CheckedDiagram, keys) -> list[Target]:
     for key in keys:
         m = _KEY.fullmatch(key.strip())
         if not m:
-            problems.append(f"'{key}' is not BLOCK.PARAM or BLOCK.PARAM[INDEX]\n  fix: e.g. pid.kp or beam.den[2]")
+            problems.append(f"'{key}' is not BLOCK.PARAM, BLOCK.PARAM[INDEX] or BLOCK.PARAM[ROW][COLUMN]\n"
+                            "  fix: e.g. pid.kp, beam.den[2] or plant.a[1][0]")
             continue
         block, param = m["block"], m["param"]
         if block not in names:
@@ -100,9 +108,18 @@ def resolve_targets(checked: CheckedDiagram, keys) -> list[Target]:
                             + (hint or "its parameters: " + ", ".join(declared)))
             continue
         index = None if m["index"] is None else int(m["index"])
+        if m["i"] is not None:
+            cell = _matrix_cell(key, block, param, decl, declared_values(checked, i)[param], int(m["i"]), int(m["j"]))
+            if isinstance(cell, str):
+                problems.append(cell)
+            else:
+                out.append(Target(key.strip(), i, block, param, cell))
+            continue
         if index is None and decl.type not in SCALAR_TYPES + VECTOR_TYPES:
+            hint = (f"an element of the matrix: {block}.{param}[row][column]" if decl.type in MATRIX_TYPES
+                    else "an element of a list: name[index]")
             problems.append(f"'{key}': '{param}' is {decl.type.name}; a sweep sets numbers\n"
-                            "  fix: sweep a numeric parameter, or an element of a list: name[index]")
+                            f"  fix: sweep a numeric parameter, or {hint}")
             continue
         if index is not None:
             base = declared_values(checked, i)[param]
@@ -123,6 +140,18 @@ def resolve_targets(checked: CheckedDiagram, keys) -> list[Target]:
     if problems:
         raise UsageError("error: " + "\nerror: ".join(problems))
     return out
+
+
+def _matrix_cell(key: str, block: str, param: str, decl, base, row: int, col: int) -> tuple[int, int] | str:
+    """(row, column) of a matrix parameter's element, counted from 0 (negative: from the end), or what is wrong."""
+    if decl.type not in MATRIX_TYPES or base is None:
+        return (f"'{key}': '{param}' is {decl.type.name}, not a matrix: it has no element [{row}][{col}]\n"
+                f"  fix: write {block}.{param}" + ("[index]" if decl.type in VECTOR_TYPES else "") + " instead")
+    shape = np.shape(base)
+    if not (-shape[0] <= row < shape[0] and -shape[1] <= col < shape[1]):
+        return (f"'{key}': '{param}' is {shape[0]}x{shape[1]}, so it has no element [{row}][{col}]\n"
+                f"  fix: a row from 0 to {shape[0] - 1} and a column from 0 to {shape[1] - 1}")
+    return row % shape[0], col % shape[1]
 
 
 # --- one variant's blocks, prepared --------------------------------------------------------
@@ -151,7 +180,7 @@ def prepare_variant(checked: CheckedDiagram, targets: list[Target], index: int, 
             if tg.index is None:
                 params[tg.param] = decl.convert(v)
             else:
-                arr = np.array(params[tg.param])  # a copy: the base stays as it is
+                arr = np.array(params[tg.param], dtype=float)  # a copy: the base stays as it is
                 arr[tg.index] = v
                 decl.check(arr)
                 params[tg.param] = arr

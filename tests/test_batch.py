@@ -219,3 +219,53 @@ def test_targets_are_checked_with_every_mistake_at_once():
     assert "'pid' is not BLOCK.PARAM" in text
     assert math.isclose(len(resolve_targets(m.checked, ["beam.den[-1]"])), 1)
     assert resolve_targets(m.checked, ["beam.den[-1]"])[0].index == 2
+
+
+# a mass-spring-damper as one state_space: x'' = -k x - c x' + u; a[1][0] = -k, a[1][1] = -c
+OSCILLATOR = """\
+gflow: 1
+name: oscillator
+simulation: {stop: 3.0, solver: rk4, step: 1.0e-3, output_step: 1.0e-2}
+blocks:
+  r: {type: step}
+  p: {type: state_space, a: [[0.0, 1.0], [-4.0, -0.5]], b: [[0.0], [1.0]], c: [[1.0, 0.0]]}
+wires: [r -> p]
+log: [p.y]
+"""
+
+
+def test_matrix_elements_are_swept_batched_and_match_python_control(tmp_path):
+    """ss.a[1][0] and ss.a[1, 1] (both spellings): the batch runs the stacked matrices column by column,
+    and every variant's step response is python-control's for its own matrices."""
+    import control
+    p = tmp_path / "osc.yaml"
+    p.write_text(OSCILLATOR)
+    variants = [{"p.a[1][0]": -k, "p.a[1, 1]": -c} for k in (2.0, 4.0, 9.0) for c in (0.5, 2.0)]
+    outs, alone, reports = batch_and_alone(str(p), ["p.a[1][0]", "p.a[1, 1]"], variants)
+    assert [r.batched for r in reports] == [True] and reports[0].size == 6
+    for o, a, v in zip(outs, alone, variants):
+        assert o.batched and not o.error
+        np.testing.assert_allclose(o.result["p.y"], a.result["p.y"], rtol=0, atol=1e-12)
+        sys = control.ss([[0.0, 1.0], [v["p.a[1][0]"], v["p.a[1, 1]"]]], [[0.0], [1.0]], [[1.0, 0.0]], 0.0)
+        want = control.step_response(sys, T=o.result.t).outputs
+        np.testing.assert_allclose(o.result["p.y"], np.ravel(want), rtol=0, atol=1e-9)
+
+
+def test_matrix_element_targets_say_what_is_wrong():
+    m = api.load(MAGLEV_PID)
+    with pytest.raises(UsageError) as e:
+        resolve_targets(m.checked, ["beam.den[1][0]"])
+    assert "not a matrix" in str(e.value) and "beam.den[index]" in str(e.value)
+
+
+def test_a_matrix_index_outside_the_matrix_is_reported(tmp_path):
+    p = tmp_path / "osc.yaml"
+    p.write_text(OSCILLATOR)
+    m = api.load(str(p))
+    with pytest.raises(UsageError) as e:
+        resolve_targets(m.checked, ["p.a[2][0]", "p.a", "p.c[0][-3]"])
+    text = str(e.value)
+    assert "'p.a[2][0]': 'a' is 2x2, so it has no element [2][0]" in text
+    assert "an element of the matrix: p.a[row][column]" in text
+    assert "'c' is 1x2" in text
+    assert resolve_targets(m.checked, ["p.c[0][-1]"])[0].index == (0, 1)

@@ -27,7 +27,8 @@ def register(sub) -> None:
     g = p.add_argument_group("variants")
     g.add_argument("--grid", action="append", default=[], metavar="BLOCK.PARAM=SPEC",
                    help="values of a parameter: start:stop:count (evenly spaced, ends included; "
-                        "start:stop:count:log for log spacing) or a,b,c; BLOCK.PARAM[I] sets element I of a list")
+                        "start:stop:count:log for log spacing) or a,b,c; BLOCK.PARAM[I] sets element I of a list, "
+                        "BLOCK.PARAM[I][J] element (I, J) of a matrix")
     g.add_argument("--random", action="append", default=[], metavar="BLOCK.PARAM=DIST",
                    help="a parameter drawn per sample: normal(mu,sigma), uniform(low,high) or "
                         "lognormal(median,s) (s: standard deviation of its log)")
