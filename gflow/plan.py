@@ -41,10 +41,17 @@ class ExecutionPlan:
         t = self.checked.atoms[i].info.timing
         return "continuous" if t is None else "major" if t == MAJOR else "discrete"
 
+    def sizes(self) -> str:
+        """'5 blocks, 4 continuous states, 0 discrete states', in the singular where it is one."""
+        def n(k: int, what: str) -> str:
+            return f"{k} {what}" + ("" if k == 1 else "s")
+        return (f"{n(len(self.checked.atoms), 'block')}, {n(self.n_x, 'continuous state')}, "
+                f"{n(self.n_z, 'discrete state')}")
+
     def describe(self) -> str:
         """A human-readable listing of the plan (for `gflow check --plan`)."""
         atoms = self.checked.atoms
-        lines = [f"{len(atoms)} blocks, {self.n_x} continuous states, {self.n_z} discrete states"]
+        lines = [self.sizes()]
         if self.rates:
             lines.append("rates: " + ", ".join(f"{T:g} s" + (f" (offset {o:g})" if o else "")
                                                 for T, o in self.rates))

@@ -172,7 +172,7 @@ def test_check_several_files_reports_all_and_exits_2(capsys, diagram, monkeypatc
     status, out, err = gflow_cli(capsys, "check", diagram, "diagrams/invalid/unknown_port.yaml",
                                  "diagrams/invalid/unknown_solver.yaml")
     assert status == 2
-    assert out == f"{diagram}: ok (4 blocks, 1 continuous states, 0 discrete states, solver rk4)\n"
+    assert out == f"{diagram}: ok (4 blocks, 1 continuous state, 0 discrete states, solver rk4)\n"
     assert "diagrams/invalid/unknown_port.yaml:9:18: error[E104]" in err
     assert "diagrams/invalid/unknown_solver.yaml:3:33: error[E120]" in err
 

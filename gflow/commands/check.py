@@ -42,9 +42,7 @@ def run(args) -> int:
         if sink.has_errors:
             status = 2
             continue
-        n = len(checked.atoms)
-        print(f"{path}: ok ({n} blocks, {plan.n_x} continuous states, {plan.n_z} discrete states, "
-              f"solver {checked.settings.solver})")
+        print(f"{path}: ok ({plan.sizes()}, solver {checked.settings.solver})")
         if args.plan:
             print(plan.describe())
         if args.code:
