@@ -1,12 +1,12 @@
-"""Continuous linear blocks: integrator, derivative, transfer function, state space, zpk."""
+"""Continuous linear blocks: integrator, derivative, transfer function, state space, zpk, transport delay."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from gflow.block import Block, Param, Port
+from gflow.block import MAJOR, Block, Param, Port
 from gflow.kernel import Kernel, lit, poly
-from gflow.params import COMPLEX_VECTOR, FLOAT, MATRIX, OPT_FLOAT, OPT_VECTOR, VECTOR
+from gflow.params import COMPLEX_VECTOR, FLOAT, INT, MATRIX, OPT_FLOAT, OPT_VECTOR, VECTOR
 
 
 # --- polynomial and state-space helpers, shared with blocks.discrete and blocks.control ------
@@ -454,3 +454,122 @@ class StateSpace(StateSpaceForm):
 
     type_name = "state_space"
     params = ss_params("1/s")
+
+
+# --- transport delay --------------------------------------------------------------------------
+
+# its state: [count, head, t_first, times (ring of n), values (ring of n)]
+_COUNT, _HEAD, _FIRST, _RING = 0, 1, 2, 3
+
+
+class TransportDelay(Block):
+    """Delays its input by a fixed time: y(t) = u(t - delay), and `initial` until t - delay reaches the start.
+
+    The input is recorded after every accepted solver step in a ring buffer of `buffer_size`
+    points; between them the output interpolates linearly (Simulink's and LabVIEW's Transport
+    Delay do the same). The output reads only the past, so the block has no direct
+    feedthrough and a delay breaks an algebraic loop. Where the delay is shorter than a
+    step, t - delay lies past the last recorded point and the output holds that point:
+    choose max_step (or step) at most the delay for an exact delay. A jump in the input comes
+    out spread over the one step that crossed it. The buffer must hold delay / step points
+    (with rk4 at 1e-4 s a 50 ms delay needs 500): when the history no longer reaches back to
+    t - delay the run stops with an error saying how large to make it.
+    Use it for dead time in a plant (a conveyor, a pipe) or for the latency of a link.
+    """
+
+    type_name = "transport_delay"
+    inputs = (Port("u", doc="the signal to delay"),)
+    outputs = (Port("y", doc="u(t - delay), in the units of u"),)
+    params = (
+        Param("delay", FLOAT, "s", gt=0, doc="the time delay"),
+        Param("initial", FLOAT, default=0.0, doc="the output until t - delay reaches the start of the run"),
+        Param("buffer_size", INT, default=1024, ge=2, doc="points of input history kept: at least delay / step"),
+        Param("pade_order", INT, default=5, ge=1, le=10, doc="order of the rational approximation of e^(-delay s) "
+              "that linear analysis (gflow analyze) uses; the simulation delays exactly"),
+    )
+    sample_time = MAJOR
+    direct_feedthrough = False
+    linear = True  # e^(-delay s): linearize gives its Pade approximant
+
+    def linearize(self, p):
+        # realised in the scaled variable sigma = delay s (coefficients of order 1, where those in s
+        # span delay^-order: a companion form of those loses digits), then A, B scaled back by 1/delay
+        A, B, C, D = companion_matrices(*companion(*pade(1.0, p.pade_order)))
+        return A / p.delay, B / p.delay, C, D
+
+    def linear_how(self, p):
+        return f"Pade approximant of order {p.pade_order} of e^(-{p.delay:g} s)"
+
+    def n_states(self, p):
+        return _RING + 2 * p.buffer_size
+
+    def output(self, t, x, u, p):
+        if x.ndim == 2:  # a batch: the variants share the step times (and so count, head, times)
+            cols = [self.output(t, x[:, k], None, _column_params(p, k)) for k in range(x.shape[1])]
+            return np.array(cols, dtype=float)
+        n = p.buffer_size
+        count = int(round(x[_COUNT]))
+        tq = t - p.delay
+        if count <= 0 or not tq >= x[_FIRST]:
+            return p.initial
+        oldest = (int(round(x[_HEAD])) - count) % n
+        times, values = x[_RING:_RING + n], x[_RING + n:]
+        if tq < times[oldest]:
+            t_old, t_new = times[oldest], times[(oldest + count - 1) % n]
+            need = int(np.ceil(2.0 * p.delay / ((t_new - t_old) / max(count - 1, 1)))) if t_new > t_old else 2 * n
+            raise ValueError(f"its history of {n} points (buffer_size) no longer reaches back to t - delay = {tq:g} s: "
+                             f"it holds {t_old:g} s to {t_new:g} s; raise buffer_size (to about {need} at these "
+                             "steps), or take larger steps")
+        lo, hi = 0, count - 1  # in ring order from the oldest: times[lo] <= tq
+        last = (oldest + hi) % n
+        if tq >= times[last]:
+            return float(values[last])
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if times[(oldest + mid) % n] <= tq:
+                lo = mid
+            else:
+                hi = mid
+        i, j = (oldest + lo) % n, (oldest + hi) % n
+        w = (tq - times[i]) / (times[j] - times[i])
+        return float(values[i] + w * (values[j] - values[i]))
+
+    def update(self, t, x, u, p):
+        # one variant (x of shape (k,)) or a batch ((k, B)): count and head per column, as its own
+        z = x.copy()
+        n = p.buffer_size
+        count = np.rint(x[_COUNT]).astype(int)
+        head = np.rint(x[_HEAD]).astype(int) % n
+        prev = (head - 1) % n
+        cols = np.arange(x.shape[1]) if x.ndim == 2 else ()
+        last_t = x[_RING + prev, cols] if x.ndim == 2 else x[_RING + prev]
+        same = (count > 0) & (last_t >= t)  # the same instant again (an event after a step): replace its point
+        head = np.where(same, prev, head)
+        count = np.where(same, count - 1, count)
+        z[_FIRST] = np.where(count <= 0, t, x[_FIRST])
+        if x.ndim == 2:
+            z[_RING + head, cols] = t
+            z[_RING + n + head, cols] = u[0]
+        else:
+            z[_RING + int(head)] = t
+            z[_RING + n + int(head)] = u[0]
+        z[_HEAD] = (head + 1) % n
+        z[_COUNT] = np.minimum(np.maximum(count, 0) + 1, n)
+        return z
+
+
+def pade(delay: float, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """(num, den), descending powers of s, of the [order/order] Pade approximant of e^(-delay s)."""
+    from math import factorial
+    n = order
+    c = [factorial(2 * n - k) * factorial(n) / (factorial(2 * n) * factorial(k) * factorial(n - k)) for k in range(n + 1)]
+    num = np.array([c[k] * (-delay) ** k for k in range(n, -1, -1)])
+    den = np.array([c[k] * delay ** k for k in range(n, -1, -1)])
+    return num, den
+
+
+def _column_params(p, k: int):
+    """The parameters of variant k of a batch (stacked values along the last axis)."""
+    from gflow.block import Params
+    return Params(**{name: (v[..., k] if isinstance(v, np.ndarray) and v.ndim else v)
+                     for name, v in p.as_dict().items()})

@@ -271,6 +271,10 @@ class Block:
         """
         raise NotImplementedError(f"{self.type_name} cannot be linearized")
 
+    def linear_how(self, p: Params) -> str:
+        """How `linearize` models the block, as linear analysis reports it."""
+        return "exact"
+
 
 def convert_params(cls: type[Block], raw: dict[str, Any]) -> tuple[Params, list[tuple[str, str]]]:
     """Defaults filled and values converted; returns (params, [(name, problem)])."""

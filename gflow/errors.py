@@ -140,8 +140,19 @@ class BlockRuntimeError(SimulationError):
         if u is not None:
             detail += f"; u = {u!r}"
         if x is not None:
-            detail += f"; x = {x!r}"
+            detail += f"; x = {_shown_values(x)}"
         super().__init__(detail, t=t, block=block, code="E301", cause=cause)
+
+
+SHOWN_VALUES = 8  # a longer state (a delay's history) is shown by its ends
+
+
+def _shown_values(x) -> str:
+    if isinstance(x, (list, tuple)) and len(x) > SHOWN_VALUES:
+        half = SHOWN_VALUES // 2
+        return (f"[{', '.join(repr(v) for v in x[:half])}, ... ({len(x) - 2 * half} more), "
+                f"{', '.join(repr(v) for v in x[-half:])}]")
+    return repr(x)
 
 
 class HardwareError(GflowError, OSError):

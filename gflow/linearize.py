@@ -282,12 +282,13 @@ def block_model(plan, i: int, op: OperatingPoint) -> BlockModel:
         if kind == "discrete" and A.shape[0] and edt is not None and abs(edt - dt) > 1e-12 * dt:
             raise LinearizationError(f"'{name}' ({tname}): its linearize() model has sample time {edt:g} s, "
                                      f"the block runs every {dt:g} s")
-        if kind == "major" and A.shape[0]:
+        if kind == "major" and A.shape[0] and edt is not None:
             raise LinearizationError(f"'{name}' ({tname}) is updated once per solver step; "
                                      "its dynamics have no fixed sample time to analyse")
-        # a sampled block is 'discrete' even without states: its output is held between its hits
+        # a sampled block is 'discrete' even without states: its output is held between its hits; a
+        # MAJOR block's model (a transport delay's Pade approximant) is continuous, in states of its own
         k = "discrete" if kind == "discrete" else "static" if A.shape[0] == 0 else "continuous"
-        m = BlockModel(i, name, tname, k, A, B, C, D, dt if k == "discrete" else None, how="exact")
+        m = BlockModel(i, name, tname, k, A, B, C, D, dt if k == "discrete" else None, how=blk.linear_how(p))
         m.warning = _limited(plan, i, op, m, u0)
         return m
     if kind == "major":

@@ -152,3 +152,26 @@ def test_discrete_margins_include_the_nyquist_crossover(tmp_path):
     assert rep.margins.gain == pytest.approx(1 / abs(at_nyquist), rel=1e-6)
     assert rep.margins.w_phase == pytest.approx(math.pi / T)
     assert rep.margins.stability <= 1 - abs(at_nyquist) + 1e-9
+
+
+def test_a_loop_with_a_transport_delay_has_the_margins_of_its_pade_model(tmp_path):
+    """K e^(-0.1 s)/(s + 1): gflow analyze's margins equal python-control's on the same Padé approximant."""
+    p = tmp_path / "dl.yaml"
+    p.write_text("""\
+gflow: 1
+simulation: {stop: 5.0, solver: rk4, step: 1.0e-3}
+blocks:
+  r: {type: step}
+  e: {type: sum, signs: "+-"}
+  k: {type: gain, k: 4.0}
+  d: {type: transport_delay, delay: 0.1}
+  p: {type: transfer_function, num: [1.0], den: [1.0, 1.0]}
+wires: [r -> e.u1, p -> e.u2, e -> k, k -> d, d -> p]
+log: [p.y]
+""")
+    num, den = control.pade(0.1, 5)
+    gm, pm, wcg, wcp = control.margin(4 * control.tf(num, den) * control.tf([1], [1, 1]))
+    rep = analyze(linearize(gflow.load(str(p)), "r.y", "p.y", loop_at="d.y"))
+    assert rep.margins.gain == pytest.approx(gm, rel=1e-6)
+    assert rep.margins.phase == pytest.approx(pm, rel=1e-6)
+    assert "Pade approximant of order 5" in format_report(rep)

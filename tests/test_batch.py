@@ -269,3 +269,30 @@ def test_a_matrix_index_outside_the_matrix_is_reported(tmp_path):
     assert "an element of the matrix: p.a[row][column]" in text
     assert "'c' is 1x2" in text
     assert resolve_targets(m.checked, ["p.c[0][-1]"])[0].index == (0, 1)
+
+
+DELAYED = """\
+gflow: 1
+name: delayed
+simulation: {stop: 1.0, solver: rk4, step: 1.0e-3, output_step: 1.0e-2}
+blocks:
+  s: {type: sine, frequency: 2.0}
+  g: {type: gain, k: 1.0}
+  d: {type: transport_delay, delay: 0.1}
+wires: [s -> g, g -> d]
+log: [d.y]
+"""
+
+
+@pytest.mark.parametrize("key,values", [("d.delay", (0.05, 0.1, 0.3)), ("g.k", (0.5, 2.0, -1.0))])
+def test_transport_delay_variants_batched_equal_the_shifted_sine(tmp_path, key, values):
+    p = tmp_path / "delayed.yaml"
+    p.write_text(DELAYED)
+    outs, alone, reports = batch_and_alone(str(p), [key], [{key: v} for v in values])
+    assert reports[0].batched
+    for o, a, v in zip(outs, alone, values):
+        delay, k = (v, 1.0) if key == "d.delay" else (0.1, v)
+        t = o.result.t
+        want = np.where(t >= delay, k * np.sin(4 * np.pi * (t - delay)), 0.0)
+        np.testing.assert_allclose(o.result["d.y"], want, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(o.result["d.y"], a.result["d.y"], rtol=0, atol=1e-12)

@@ -1,9 +1,11 @@
 """Continuous linear blocks against analytic responses, scipy.signal.lsim and python-control."""
 
+import re
+
 import numpy as np
 import pytest
 
-from helpers import codes, diagnostics, diagram, make, problems, run
+from helpers import codes, diagnostics, diagram, make, problems, result_of, run
 
 TIGHT = dict(solver="rk45", rtol=1e-9, atol=1e-12)
 # what rk45 at TIGHT and its cubic Hermite dense output between steps reproduce, per unit of signal
@@ -275,3 +277,98 @@ def test_integrator_and_derivative_linearize_exactly():
         np.testing.assert_allclose(freq_response(*i.block.linearize(i.params), s)[0, 0], 1 / s, rtol=1e-12)
         np.testing.assert_allclose(freq_response(*d.block.linearize(d.params), s)[0, 0], 40 * s / (s + 40),
                                    rtol=1e-12)
+
+
+# --- transport delay ----------------------------------------------------------------------------
+
+def test_transport_delay_of_a_sine_is_the_shifted_sine():
+    """On the steps' own points the delayed value is recorded, not interpolated: rounding only."""
+    r = run(diagram("""
+        s: {type: sine, frequency: 1.0, phase: 0.3}
+        d: {type: transport_delay, delay: 0.25, initial: -2.0}
+    """, "- s -> d", stop=2.0, solver="rk4", step=1e-3, output_step=1e-3))
+    t = r.t
+    want = np.where(t >= 0.25, np.sin(2 * np.pi * (t - 0.25) + 0.3), -2.0)
+    np.testing.assert_allclose(r["d.y"], want, rtol=0, atol=1e-12)
+
+
+def test_transport_delay_interpolates_between_adaptive_steps():
+    """Between recorded points the output is linear: its error is at most h^2/8 max|u''| for steps of h."""
+    h = 0.01
+    r = run(diagram("""
+        s: {type: sine, frequency: 1.0}
+        d: {type: transport_delay, delay: 0.123}
+    """, "- s -> d", stop=2.0, solver="rk45", rtol=1e-9, atol=1e-12, max_step=h, output_step=1e-3))
+    t = r.t
+    want = np.where(t >= 0.123, np.sin(2 * np.pi * (t - 0.123)), 0.0)
+    err = np.max(np.abs(r["d.y"] - want))
+    assert err <= h * h / 8 * (2 * np.pi) ** 2 * 1.01
+    assert err > 1e-7  # the interpolation shows: the test measures the block, not a coincidence
+
+
+def test_transport_delay_solves_a_delay_differential_equation():
+    """x' = -x(t - 1), x = 1 for t <= 0: by the method of steps x = 1 - t on [0, 1] and
+    1 - t + (t - 1)^2 / 2 on [1, 2]; the delay breaks what would otherwise be a loop."""
+    r = run(diagram("""
+        d: {type: transport_delay, delay: 1.0, initial: 1.0}
+        k: {type: gain, k: -1.0}
+        x: {type: integrator, x0: 1.0}
+    """, "- x -> d\n- d -> k\n- k -> x", stop=2.0, solver="rk45", rtol=1e-10, atol=1e-12, max_step=0.05))
+    t = r.t
+    want = np.where(t <= 1.0, 1.0 - t, 1.0 - t + (t - 1.0) ** 2 / 2)
+    np.testing.assert_allclose(r["x.y"], want, rtol=0, atol=1e-8)
+
+
+def test_transport_delay_breaks_an_algebraic_loop():
+    """y = u(t - T) does not read the current input: a gain fed back through it is not a loop (E201)."""
+    text = diagram("""
+        r: {type: constant, value: 1.0}
+        e: {type: sum, signs: "+-"}
+        g: {type: gain, k: 0.5}
+        d: {type: transport_delay, delay: 0.1}
+    """, "- r -> e.u1\n- d -> e.u2\n- e -> g\n- g -> d", stop=1.05, solver="rk4", step=0.01, output_step=0.01)
+    assert codes(text) == []
+    r = run(text)
+    # e(t) = 1 - 0.5 e(t - 0.1): a geometric series, one term more every 0.1 s
+    k = np.floor(r.t / 0.1 + 1e-9)
+    want = 0.5 * sum((-0.5) ** j * (k >= j) for j in range(12))
+    np.testing.assert_allclose(r["g.y"], want, rtol=0, atol=1e-12)
+
+
+def test_a_transport_delay_buffer_too_small_stops_the_run_saying_how_large():
+    r = result_of(diagram("""
+        s: {type: sine, frequency: 1.0}
+        d: {type: transport_delay, delay: 0.5, buffer_size: 100}
+    """, "- s -> d", stop=1.0, solver="rk4", step=1e-3))
+    e = r.error
+    assert e is not None and e.block == "d" and e.code == "E301"
+    need = int(re.search(r"raise buffer_size \(to about (\d+) at these steps\)", str(e)).group(1))
+    assert 500 <= need <= 1100 and 0.5 <= e.t < 0.61  # 0.5 s of 1 ms steps, with room to spare
+    assert len(r.t) > 0 and r.t[-1] < 0.61  # what ran until then is kept
+
+
+def test_transport_delay_records_one_point_per_instant():
+    info = make("transport_delay", delay=0.1, buffer_size=4)
+    blk, p = info.block, info.params
+    z = blk.update(0.0, info.x0.copy(), (1.0,), p)
+    z = blk.update(0.0, z, (2.0,), p)  # an event at the same instant: replaces, does not add
+    z = blk.update(0.05, z, (3.0,), p)
+    assert z[0] == 2 and blk.output(0.125, z, None, p) == pytest.approx(2.5)
+    for k in range(6):  # round the ring: the newest 4 points stay
+        z = blk.update(0.1 + 0.01 * k, z, (10.0 + k,), p)
+    assert z[0] == 4
+    assert blk.output(0.225, z, None, p) == pytest.approx(12.5)  # between the two oldest points kept
+    with pytest.raises(ValueError, match="no longer reaches back"):
+        blk.output(0.2, z, None, p)
+
+
+@pytest.mark.parametrize("order", [1, 3, 5, 8])
+def test_transport_delay_linearizes_to_the_pade_approximant_of_python_control(order):
+    import control
+    info = make("transport_delay", delay=0.2, pade_order=order)
+    A, B, C, D = info.block.linearize(info.params)
+    num, den = control.pade(0.2, order)
+    want = control.tf(num, den)
+    for w in (0.1, 3.0, 20.0):
+        np.testing.assert_allclose(freq_response(A, B, C, D, 1j * w)[0, 0], complex(want(1j * w)), rtol=1e-9)
+    assert abs(freq_response(A, B, C, D, 1j * 3.0)[0, 0]) == pytest.approx(1.0)  # all-pass

@@ -56,6 +56,7 @@ EXAMPLES: dict[str, dict] = {
     "transfer_function": {"num": [1.0], "den": [1.0, 1.0]},
     "state_space": {"a": [[0.0, 1.0], [-2.0, -3.0]], "b": [[0.0], [1.0]], "c": [[1.0, 0.0]]},
     "zpk": {"poles": [-1.0, -2.0]},
+    "transport_delay": {"delay": 0.1},
     # discrete
     "unit_delay": {"sample_time": 0.1},
     "zero_order_hold": {"sample_time": 0.1},
@@ -324,7 +325,11 @@ def test_block_runs_a_batch_of_variants(tname, raw):
 LINEAR = [t for t in RUNNABLE if REGISTRY[t].linear and REGISTRY[t].inputs and REGISTRY[t].outputs]
 
 
-UNLIMITED = [(t, raw) for t, raw in variants(LINEAR) if raw is None or not {"lower", "upper"} & set(raw)]
+# linear blocks whose linearize() is an approximation, in states of its own: type -> why
+APPROXIMATE_LINEAR = {"transport_delay": "e^(-delay s) has no finite state-space model: linearize gives its "
+                                         "Pade approximant (tests/blocks/test_continuous.py checks it)"}
+UNLIMITED = [(t, raw) for t, raw in variants(LINEAR)
+             if (raw is None or not {"lower", "upper"} & set(raw)) and t not in APPROXIMATE_LINEAR]
 
 
 @pytest.mark.parametrize("tname,raw", UNLIMITED)
