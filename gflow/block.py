@@ -11,7 +11,8 @@ How to add a block type (one class in one module of blocks/):
    check that relates parameters goes in `validate(p)`, which yields (param, what, fix).
 4. Declare the state: `n_states` (an int or a method of p) and the timing: continuous
    (`sample_time = None`, the default, unless the block has a `sample_time` parameter),
-   a sample time in seconds, or `MAJOR` (updated once per accepted solver step).
+   a sample time in seconds, or `MAJOR` (updated once per accepted solver step; at a source's
+   breakpoint twice: with the left limit the step's stages saw, then with the value from it on).
    Continuous blocks' states are integrated (`derivative`); sampled and MAJOR blocks'
    states are replaced by `update` at their hits.
 5. Declare `direct_feedthrough` (a bool or a method of p): True when `output` reads `u`.
@@ -254,6 +255,11 @@ class Block:
 
     def breakpoints(self, p: Params, stop: float) -> Iterable[float]:
         return ()
+
+    def time_delay(self, p: Params):
+        """The time by which the output repeats the input (a transport delay), or None; the
+        engine lands steps on the diagram's discontinuities that many seconds later too."""
+        return None
 
     def kernel(self, p: Params):
         """This block's Kernel for one run with parameters p, or None: it is called through its methods."""

@@ -83,13 +83,49 @@ class _Clock:
         return frozenset(hit)
 
 
+DELAY_ECHOES = 8  # how many delays later a discontinuity is still landed on (it smooths by one order each time)
+
+
 def collect_breakpoints(system: CompiledSystem, t0: float, tf: float) -> list[float]:
+    """The sources' discontinuities in (t0, tf), and their echoes through transport delays.
+
+    A delay repeats every jump of its input `delay` later, and its own start (its output
+    leaves `initial` at t0 + delay): those instants are landed on too, a few delays deep.
+    """
     pts = set()
+    delays = []
     for a in system.plan.checked.atoms:
         for tb in a.info.block.breakpoints(a.info.params, tf):
             if t0 < tb < tf:
                 pts.add(float(tb))
+        d = a.info.block.time_delay(a.info.params)
+        if d is not None:
+            delays.extend(float(v) for v in np.ravel(d))
+    if delays:
+        seeds = sorted(pts | {float(t0)})
+        for d in set(delays):
+            for tb in seeds:
+                te = tb
+                for _ in range(DELAY_ECHOES):
+                    te = _echo(te, d)
+                    if te >= tf:
+                        break
+                    pts.add(te)
     return sorted(pts)
+
+
+def _echo(tb: float, d: float) -> float:
+    """The first float te with te - d >= tb: where a delay's output (reading t - d) passes the jump at tb.
+
+    tb + d rounded may land an ulp off either way; the step ending just before te then still
+    integrates the value before the jump, and the one from te the value after it.
+    """
+    te = tb + d
+    while te - d < tb:
+        te = math.nextafter(te, math.inf)
+    while math.nextafter(te, -math.inf) - d >= tb:
+        te = math.nextafter(te, -math.inf)
+    return te
 
 
 def _initial_step(rhs, t0, x, f0, tab, s: SimSettings, stats: RunStats) -> float:
@@ -225,8 +261,11 @@ class Simulation:
                             stats.sample_hits += 1
                             changed = True
                         if major_update:
-                            # at a breakpoint, MAJOR state records the left limit, as the step's stages did
-                            major_update(min(t, t_cap), x)
+                            # at a breakpoint, MAJOR state records the left limit, as the step's stages did,
+                            # then the value from the breakpoint on (a delay's history keeps both: the jump)
+                            if t_cap < t:
+                                major_update(t_cap, x)
+                            major_update(t, x)
                             changed = True
                         while started and bi < n_bps and bps[bi] <= t + tol:
                             bi += 1

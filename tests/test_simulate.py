@@ -245,7 +245,11 @@ def test_step_control_rejects_at_a_fast_transient_and_recovers(tmp_path, recorde
     r = m.run()
     st = r.stats
     assert st.rejected > 0 and st.forced_at_min_step == 0
-    t_all = np.array(params_of(m, "steps").times)  # t0, then every accepted step's end
+    # t0, then every accepted step's end; at a breakpoint the left limit first, an ulp before it
+    t_all = np.array(params_of(m, "steps").times)
+    left = np.flatnonzero(np.diff(t_all) <= 1e-12 * np.maximum(1.0, np.abs(t_all[1:])))
+    np.testing.assert_allclose(t_all[left + 1], [1.0, 1.1], rtol=1e-12)  # the gate's edges
+    t_all = np.delete(t_all, left)
     h, t = np.diff(t_all), t_all[1:]
     assert np.all(h <= 0.1 * (1 + 1e-12)) and st.max_step_used <= 0.1 * (1 + 1e-12)  # max_step honoured
     assert np.all(h >= 1e-8) and st.min_step_used >= 1e-8                          # min_step honoured

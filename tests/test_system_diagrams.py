@@ -153,6 +153,41 @@ def test_maglev_pid_with_the_12_volt_limit_matches_solve_ivp():
     assert np.max(np.abs(r["beam.y"] - 337.5 * sol.y[0])) < 1e-5
 
 
+def delayed_maglev_by_steps(delay: float, stop: float):
+    """The PID loop with the coil command delayed, solved by the method of steps with solve_ivp:
+    on each interval [k d, (k + 1) d] the delayed command is the previous interval's dense solution."""
+    kp, ki, kd, n = 6.55, 149.36, 0.022, 1e4
+
+    def command(x):  # x = [beam x1, beam x2, integral, filter]
+        e = 1.0 - 337.5 * x[0]
+        return kp * e + ki * x[2] + kd * n * (e - x[3])
+
+    pieces, x0, t0 = [], np.zeros(4), 0.0
+    while t0 < stop - 1e-12:
+        t1 = min(t0 + delay, stop)
+        past = pieces[-1] if pieces else None
+
+        def f(t, x, past=past):
+            v = command(past(t - delay)) if past is not None else 0.0  # the delay's initial 0 before t = d
+            e = 1.0 - 337.5 * x[0]
+            return [x[1], v - 5994.0 * x[0] - 8.1 * x[1], e, n * (e - x[3])]
+        sol = solve_ivp(f, (t0, t1), x0, method="Radau", rtol=1e-10, atol=1e-13, dense_output=True)
+        pieces.append(sol.sol)
+        x0, t0 = sol.y[:, -1], t1
+    return pieces
+
+
+def test_maglev_pid_with_a_link_delay_matches_the_method_of_steps():
+    """maglev_pid_delay.yaml (3 ms between the controller and the coil) against an independent DDE solution."""
+    stop, delay = 0.3, 0.003
+    r = gflow.load(path("maglev_pid_delay.yaml"), settings=dict(stop=stop, rtol=1e-9, atol=1e-12)).run()
+    assert r.ok, r.error
+    pieces = delayed_maglev_by_steps(delay, stop)
+    want = np.array([337.5 * pieces[min(int(t / delay + 1e-9), len(pieces) - 1)](t)[0] for t in r.t])
+    assert np.max(np.abs(r["beam.y"] - want)) < 1e-6 * np.max(np.abs(want))
+    assert np.max(np.abs(r["beam.y"] - want)) > 0  # two solutions, not one
+
+
 def test_the_rig_diagram_oscillates_at_ten_milliseconds_and_settles_with_gentler_gains():
     """The paper's PID sampled at the rig's 10 ms: unstable, bounded by +-12 V; the twin's
     quantisation (8-bit duty, 10-bit ADC) is visible in the logged signals."""

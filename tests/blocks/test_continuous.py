@@ -306,31 +306,37 @@ def test_transport_delay_interpolates_between_adaptive_steps():
     assert err > 1e-7  # the interpolation shows: the test measures the block, not a coincidence
 
 
-def test_transport_delay_solves_a_delay_differential_equation():
+@pytest.mark.parametrize("interpolation,tol", [("linear", 1e-8), ("pchip", 2e-6)])
+def test_transport_delay_solves_a_delay_differential_equation(interpolation, tol):
     """x' = -x(t - 1), x = 1 for t <= 0: by the method of steps x = 1 - t on [0, 1] and
-    1 - t + (t - 1)^2 / 2 on [1, 2]; the delay breaks what would otherwise be a loop."""
-    r = run(diagram("""
-        d: {type: transport_delay, delay: 1.0, initial: 1.0}
-        k: {type: gain, k: -1.0}
-        x: {type: integrator, x0: 1.0}
+    1 - t + (t - 1)^2 / 2 on [1, 2]; the delay breaks what would otherwise be a loop. The
+    history is straight with a kink at t = 1: linear interpolation is exact, PCHIP averages the
+    slope there over the neighbouring steps (an error of order h^2 jump(x''), at t = 2 only)."""
+    r = run(diagram(f"""
+        d: {{type: transport_delay, delay: 1.0, initial: 1.0, interpolation: {interpolation}}}
+        k: {{type: gain, k: -1.0}}
+        x: {{type: integrator, x0: 1.0}}
     """, "- x -> d\n- d -> k\n- k -> x", stop=2.0, solver="rk45", rtol=1e-10, atol=1e-12, max_step=0.05))
     t = r.t
     want = np.where(t <= 1.0, 1.0 - t, 1.0 - t + (t - 1.0) ** 2 / 2)
-    np.testing.assert_allclose(r["x.y"], want, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(r["x.y"], want, rtol=0, atol=tol)
 
 
 def test_transport_delay_breaks_an_algebraic_loop():
-    """y = u(t - T) does not read the current input: a gain fed back through it is not a loop (E201)."""
+    """y = u(t - T) does not read the current input: a gain fed back through it is not a loop (E201).
+    Its jumps come out as jumps, one delay later, on the steps the engine lands there (times in
+    binary fractions, so that t - delay is exact and 'at the jump' means one thing)."""
     text = diagram("""
         r: {type: constant, value: 1.0}
         e: {type: sum, signs: "+-"}
         g: {type: gain, k: 0.5}
-        d: {type: transport_delay, delay: 0.1}
-    """, "- r -> e.u1\n- d -> e.u2\n- e -> g\n- g -> d", stop=1.05, solver="rk4", step=0.01, output_step=0.01)
+        d: {type: transport_delay, delay: 0.125}
+    """, "- r -> e.u1\n- d -> e.u2\n- e -> g\n- g -> d", stop=1.25, solver="rk4", step=0.015625,
+        output_step=0.015625)
     assert codes(text) == []
     r = run(text)
-    # e(t) = 1 - 0.5 e(t - 0.1): a geometric series, one term more every 0.1 s
-    k = np.floor(r.t / 0.1 + 1e-9)
+    # g(t) = 0.5 (1 - g(t - 0.125)): a geometric series, one term more every 0.125 s
+    k = np.floor(r.t / 0.125)
     want = 0.5 * sum((-0.5) ** j * (k >= j) for j in range(12))
     np.testing.assert_allclose(r["g.y"], want, rtol=0, atol=1e-12)
 
