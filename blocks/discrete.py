@@ -1,4 +1,4 @@
-"""Discrete (sampled) linear blocks: unit delay, zero-order hold, discrete transfer function and state space.
+"""Discrete (sampled) linear blocks: unit delay, zero-order hold, transfer function, state space, integrator.
 
 Each block runs at its sample hits t_k = offset + k * sample_time: the output is computed
 at the hit from the state and (when the block has direct feedthrough) the current input,
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from gflow.block import Block, Param, Port
-from gflow.params import FLOAT
+from gflow.params import FLOAT, OPT_FLOAT, STR
 
 from .continuous import CompanionForm, StateSpaceForm, num_den_params, ss_params
 
@@ -102,3 +102,92 @@ class DiscreteStateSpace(StateSpaceForm):
 
     type_name = "discrete_state_space"
     params = ss_params() + sample_params()
+
+
+INTEGRATION_METHODS = ("forward_euler", "backward_euler", "trapezoidal")
+
+
+class DiscreteIntegrator(Block):
+    """A sampled integrator y[k] ~ gain * integral of u, by forward Euler, backward Euler or the trapezoidal rule.
+
+    At period T, with the accumulated state x (x[0] = x0):
+    - forward_euler:  y[k] = x[k];                       x[k+1] = x[k] + gain T u[k]  (no feedthrough)
+    - backward_euler: y[k] = x[k] + gain T u[k];         x[k+1] = y[k]
+    - trapezoidal:    y[k] = x[k] + gain T/2 (u[k] + u[k-1]), x[k+1] = y[k]  (u[-1] = 0; Tustin)
+    the z-domain forms gain T/(z - 1), gain T z/(z - 1) and gain T/2 (z + 1)/(z - 1). With
+    `lower`/`upper` the output is clipped and the state kept inside the limits (no windup).
+    """
+
+    type_name = "discrete_integrator"
+    inputs = (Port("u", doc="the integrand, sampled at the hits"),)
+    outputs = (Port("y", doc="the integral (gain times units of u times seconds), held between hits"),)
+    params = sample_params() + (
+        Param("method", STR, default="forward_euler", choices=INTEGRATION_METHODS, doc="the integration rule"),
+        Param("gain", FLOAT, default=1.0, doc="factor of the integral"),
+        Param("x0", FLOAT, default=0.0, doc="initial value of the integral"),
+        Param("lower", OPT_FLOAT, default=None, doc="lowest value of the integral; none: unlimited"),
+        Param("upper", OPT_FLOAT, default=None, doc="highest value of the integral; none: unlimited"),
+    )
+    linear = True  # without limits; linearize ignores them
+
+    def validate(self, p):
+        lo = -np.inf if p.lower is None else p.lower
+        hi = np.inf if p.upper is None else p.upper
+        if lo >= hi:
+            yield "lower", f"lower ({lo:g}) is not below upper ({hi:g})", "make lower < upper"
+        elif not lo <= p.x0 <= hi:
+            yield "x0", f"x0 = {p.x0:g} lies outside [{lo:g}, {hi:g}]", "start the integral inside its limits"
+
+    def prepare(self, p):
+        p.lo = -np.inf if p.lower is None else p.lower
+        p.hi = np.inf if p.upper is None else p.upper
+        p.kT = p.gain * p.sample_time
+        return p
+
+    def n_states(self, p):
+        return 2 if p.method == "trapezoidal" else 1  # [x, u[k-1]]
+
+    def direct_feedthrough(self, p):
+        return p.method != "forward_euler"
+
+    def initial_state(self, p):
+        x = np.zeros(self.n_states(p))
+        x[0] = p.x0
+        return x
+
+    def _y(self, x, u, p):
+        if p.method == "forward_euler":
+            v = x[0]
+        elif p.method == "backward_euler":
+            v = x[0] + p.kT * u[0]
+        else:
+            v = x[0] + 0.5 * p.kT * (u[0] + x[1])
+        return np.minimum(np.maximum(v, p.lo), p.hi)
+
+    def output(self, t, x, u, p):
+        if u is None:  # forward Euler: the state is the output
+            return np.minimum(np.maximum(x[0], p.lo), p.hi).copy()
+        return self._y(x, u, p)
+
+    def update(self, t, x, u, p):
+        z = np.empty_like(x)
+        if p.method == "forward_euler":
+            z[0] = np.minimum(np.maximum(x[0] + p.kT * u[0], p.lo), p.hi)
+        else:
+            z[0] = self._y(x, u, p)
+        if p.method == "trapezoidal":
+            z[1] = u[0]
+        return z
+
+    def linearize(self, p):
+        kT = p.kT
+        if p.method == "forward_euler":
+            return np.ones((1, 1)), np.array([[kT]]), np.ones((1, 1)), np.zeros((1, 1))
+        if p.method == "backward_euler":
+            return np.ones((1, 1)), np.array([[kT]]), np.ones((1, 1)), np.array([[kT]])
+        # x' = x + kT/2 (u + up), up' = u; y = x + kT/2 (u + up)
+        A = np.array([[1.0, 0.5 * kT], [0.0, 0.0]])
+        B = np.array([[0.5 * kT], [1.0]])
+        C = np.array([[1.0, 0.5 * kT]])
+        D = np.array([[0.5 * kT]])
+        return A, B, C, D

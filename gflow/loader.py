@@ -26,6 +26,21 @@ REF_RE = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(\.([A-Za-z_][A-Za-z0-9_]*))?")
 LOG_REF_RE = re.compile(r"([A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*)(\.([A-Za-z_][A-Za-z0-9_]*))?")
 MERGE_TAG = "tag:yaml.org,2002:merge"
 SAFE_TAGS = frozenset(yaml.SafeLoader.yaml_constructors) - {None} | {MERGE_TAG}
+BOOL_TAG = "tag:yaml.org,2002:bool"
+
+
+class DiagramLoader(yaml.SafeLoader):
+    """PyYAML's SafeLoader with YAML 1.2's booleans: only true and false.
+
+    YAML 1.1 also reads on, off, yes, no, y and n as booleans, so a block named `on` or `off`
+    (a heater's two levels) would silently become True and False; here they stay names.
+    """
+
+
+DiagramLoader.yaml_implicit_resolvers = {
+    first: [(tag, rx) for tag, rx in resolvers if tag != BOOL_TAG]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+DiagramLoader.add_implicit_resolver(BOOL_TAG, re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF"))
 
 
 class _Invalid:
@@ -60,7 +75,7 @@ class _Reader:
     def __init__(self, text: str, path: str, sink: DiagnosticSink):
         self.path = path
         self.sink = sink
-        self.loader = yaml.SafeLoader(text)
+        self.loader = DiagramLoader(text)
         self.invalid: set[int] = set()  # ids of nodes already reported as unreadable
 
     def root(self):

@@ -270,3 +270,16 @@ def test_merge_keys_reuse_an_anchored_entry_and_own_keys_win():
 def test_merge_key_of_something_that_is_not_a_mapping():
     _, diags = load_text("gflow: 1\nblocks:\n  a: {<<: 3, type: step}\n")
     assert codes(diags) == ["E101"] and "'<<'" in diags[0].what
+
+
+def test_only_true_and_false_are_booleans_as_in_yaml_1_2():
+    """YAML 1.1's on/off/yes/no booleans would turn block names and values into True/False."""
+    d, diags = load_text("""\
+        gflow: 1
+        blocks:
+          on:  {type: constant, value: 1.0}
+          off: {type: pid, setpoint_weighting: true, anti_windup: no}
+        """)
+    assert diags == [] and list(d.blocks) == ["on", "off"]
+    assert d.blocks["off"].params["setpoint_weighting"].value is True
+    assert d.blocks["off"].params["anti_windup"].value == "no"

@@ -7,9 +7,11 @@ import argparse
 import yaml
 
 from ..errors import Diagnostic, DiagramError, Pos
+from ..loader import DiagramLoader
+from ..solvers import SOLVERS
 
 SETTING_OPTIONS = (
-    ("--solver", "solver", str, "ODE solver: euler, heun, rk4, rk23, rk45"),
+    ("--solver", "solver", str, "ODE solver: " + ", ".join(SOLVERS)),
     ("--stop", "stop", float, "stop time, s"),
     ("--step", "step", float, "fixed step (adaptive: first step), s"),
     ("--rtol", "rtol", float, "relative tolerance (adaptive solvers)"),
@@ -60,7 +62,7 @@ def parse_sets(items: list[str]) -> dict:
     for item in items:
         key, text = _key_value(item, "--set", "block.param=value")
         try:
-            out[key.strip()] = yaml.safe_load(text)
+            out[key.strip()] = yaml.load(text, Loader=DiagramLoader)  # as a diagram reads it: 'on' is text
         except yaml.YAMLError:
             raise _cli_error(f"--set {key}: cannot read the value '{text}'",
                              "write a number, a list such as [1, 8.1, 5994], or text") from None

@@ -62,6 +62,11 @@ EXAMPLES: dict[str, dict] = {
     "zero_order_hold": {"sample_time": 0.1},
     "discrete_transfer_function": {"num": [1.0], "den": [1.0, -0.5], "sample_time": 0.1},
     "discrete_state_space": {"a": [[0.5]], "b": [[1.0]], "c": [[1.0]], "sample_time": 0.1},
+    "discrete_integrator": {"sample_time": 0.1},
+    # logic
+    "relational": {},
+    "logic": {},
+    "switch": {},
     # control
     "pid": {"kp": 1.0},
     "lead_lag": {"kc": 2.0, "tau_lead": 0.1, "alpha": 0.2},
@@ -89,6 +94,11 @@ VARIANTS: dict[str, list[dict]] = {
     "discrete_transfer_function": [{"num": [1.0, 0.3], "den": [1.0, -0.5], "sample_time": 0.1, "offset": 0.05}],
     "discrete_state_space": [{"a": [[0.5, 0.1], [0.0, 0.2]], "b": [1.0, 1.0], "c": [[1.0, -1.0]], "d": 0.5,
                               "x0": [1.0, 2.0], "sample_time": 0.1}],
+    "discrete_integrator": [{"sample_time": 0.1, "method": "backward_euler", "gain": 2.0, "x0": 0.5},
+                            {"sample_time": 0.1, "method": "trapezoidal", "gain": -1.5}],
+    "relational": [{"operator": "<", "value": 0.5}, {"operator": "!="}],
+    "logic": [{"function": "xor", "n": 3}, {"function": "not", "n": 1}, {"function": "nor"}],
+    "switch": [{"criterion": ">", "threshold": 1.5}, {"criterion": "!=0"}],
     "pid": [{"kp": 2.0, "ki": 3.0, "kd": 0.1, "n": 50.0},
             {"ki": 3.0},
             {"kp": 2.0, "ki": 3.0, "kd": 0.1, "n": 50.0, "lower": -1.0, "upper": 1.0},
@@ -281,9 +291,11 @@ def test_feedthrough_flag_is_honest(tname, raw):
         y_none = blk.output(t, _state(info), None, p)  # what the engine passes: must not be read
         assert _same(y_none, ya) and _same(ya, yb), f"{tname} declares no feedthrough but its output depends on u"
     elif info.inputs and tname not in FEEDTHROUGH_EXEMPT:
-        assert not _same(ya, yb), (f"{tname} declares direct feedthrough but its output is the same for two "
-                                   "different inputs; declare direct_feedthrough = False, or add it to "
-                                   "FEEDTHROUGH_EXEMPT with the reason")
+        # a third input, all zeros, for blocks whose output is a truth value of their inputs
+        y0 = blk.output(t, _state(info), tuple(0.0 for _ in info.inputs), p)
+        assert not (_same(ya, yb) and _same(ya, y0)), (
+            f"{tname} declares direct feedthrough but its output is the same for three different inputs; "
+            "declare direct_feedthrough = False, or add it to FEEDTHROUGH_EXEMPT with the reason")
 
 
 @pytest.mark.parametrize("tname,raw", variants(RUNNABLE))

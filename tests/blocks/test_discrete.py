@@ -163,3 +163,52 @@ def test_sampled_blocks_run_a_batch_of_variants():
     y = d.block.output(0, z, None, d.params)
     z[0, 0] = -1.0  # the engine updates states in place: the held output must not follow
     np.testing.assert_array_equal(y, [4.0, 5.0])
+
+
+# --- discrete integrator ---------------------------------------------------------------------
+
+@pytest.mark.parametrize("method,num,den", [
+    ("forward_euler", [1.0], [1.0, -1.0]),           # T / (z - 1)
+    ("backward_euler", [1.0, 0.0], [1.0, -1.0]),     # T z / (z - 1)
+    ("trapezoidal", [0.5, 0.5], [1.0, -1.0]),        # T/2 (z + 1) / (z - 1)
+])
+def test_discrete_integrator_is_its_z_transfer_function(method, num, den):
+    """Each rule against scipy.signal.dlsim of its z-domain form, gain 2, on the sampled sine, from x0 0."""
+    from scipy.signal import dlsim
+    gain = 2.0
+    r = run(diagram(f"""
+        u: {{type: sine, frequency: 0.8}}
+        i: {{type: discrete_integrator, sample_time: {T}, method: {method}, gain: {gain}}}
+    """, "- u -> i", stop=2.0, solver="rk4", step=0.05, output_step=T))
+    k = np.arange(21)
+    _, y = dlsim((gain * T * np.array(num), den, T), sine(k * T), t=k * T)
+    np.testing.assert_allclose(r["i.y"], y[:, 0], rtol=0, atol=1e-12)
+
+
+def test_discrete_integrator_of_a_constant_is_a_staircase_ramp_from_x0():
+    r = run(diagram(f"""
+        u: {{type: constant, value: 3.0}}
+        i: {{type: discrete_integrator, sample_time: {T}, x0: -1.0}}
+    """, "- u -> i", stop=1.0, solver="rk4", step=0.05, output_step=0.05))
+    k = np.floor(r.t / T + 1e-9)
+    np.testing.assert_allclose(r["i.y"], -1.0 + 3.0 * T * k, rtol=0, atol=1e-12)  # held between hits
+
+
+def test_discrete_integrator_limits_hold_the_state_without_windup():
+    """+1 for 1 s then -1: the integral stops at upper 0.5 and leaves it at once when the input turns."""
+    r = run(diagram(f"""
+        u: {{type: step, initial: 1.0, final: -1.0, t_step: 1.0}}
+        i: {{type: discrete_integrator, sample_time: {T}, method: backward_euler, lower: -0.3, upper: 0.5}}
+    """, "- u -> i", stop=2.5, solver="rk4", step=0.05, output_step=T))
+    y, t = r["i.y"], r.t
+    k = np.round(t / T)
+    up = np.minimum(T * (k + 1), 0.5)
+    want = np.where(t < 1.0 - 1e-9, up, np.maximum(0.5 - T * (k - 9), -0.3))
+    np.testing.assert_allclose(y, want, rtol=0, atol=1e-12)
+
+
+def test_discrete_integrator_checks_its_limits():
+    [(name, text)] = problems("discrete_integrator", sample_time=T, lower=1.0, upper=0.0)
+    assert name == "lower" and "lower (1) is not below upper (0)" in text
+    [(name, text)] = problems("discrete_integrator", sample_time=T, x0=2.0, upper=1.0)
+    assert name == "x0" and "outside" in text
