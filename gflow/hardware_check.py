@@ -78,6 +78,12 @@ def _check_swaps(diagram, sink: DiagnosticSink, prefix: str = "", seen=None) -> 
             _check_swaps(chosen.subsystem, sink, f"{prefix}{name}/", seen)
 
 
+def on_ticks(t: float, tick: float) -> bool:
+    """Whether t is a whole number of ticks (to rounding)."""
+    k = round(t / tick)
+    return abs(t - k * tick) <= 1e-9 * max(tick, abs(t))
+
+
 def check_hardware(checked, sink: DiagnosticSink, device_overrides: dict | None = None, *,
                    diagram=None) -> None:
     """Report every hardware problem of a diagram checked with target='hardware'.
@@ -114,16 +120,25 @@ def check_hardware(checked, sink: DiagnosticSink, device_overrides: dict | None 
         else:
             used.setdefault(p.device, []).append(atom)
         periods.setdefault(info.timing[0], []).append(atom)
-    if len(periods) > 1:
-        fastest = min(periods)
+    if periods:
+        # one tick, the fastest hardware period; slower blocks talk to their device every few ticks
+        tick = min(periods)
         shown = ", ".join(f"{T:g} s ({', '.join(a.info.name for a in atoms)})" for T, atoms in sorted(periods.items()))
         for T, atoms in periods.items():
-            if T != fastest:
-                for a in atoms:
+            for a in atoms:
+                off = a.info.timing[1]
+                if not on_ticks(T, tick):
+                    k = max(1, round(T / tick))
                     sink.error(_param_pos(a.spec, "sample_time"), "E445", f"hardware block '{a.info.name}' runs "
-                               f"every {T:g} s, other hardware blocks every {fastest:g} s",
-                               why=f"a real-time run has one tick, at which every device is read and written: {shown}",
-                               fix=f"give every hardware block the same sample_time (e.g. {fastest:g})")
+                               f"every {T:g} s, which is not a whole number of ticks of {tick:g} s",
+                               why=f"a real-time run ticks at the fastest hardware sample time and every device "
+                                   f"is read and written on ticks: {shown}",
+                               fix=f"give it a multiple of {tick:g} s (e.g. {k * tick:g}), or the same sample_time")
+                elif off and not on_ticks(off, tick):
+                    sink.error(_param_pos(a.spec, "offset"), "E445", f"hardware block '{a.info.name}' starts at "
+                               f"{off:g} s, between two ticks of {tick:g} s",
+                               why="a real-time run ticks at the fastest hardware sample time",
+                               fix=f"give an offset that is a multiple of {tick:g} s (e.g. 0)")
     for name, (entry, pos) in entries.items():
         cfg, problems = parse_device(name, entry, pos, overrides.get(name))
         for where, what, why, fix in problems:

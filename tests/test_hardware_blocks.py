@@ -158,7 +158,7 @@ def test_every_hardware_mistake_is_reported_at_once_with_its_place(capsys, tmp_p
         blocks:
           src:  {{type: constant, value: 1.0}}
           pwm:  {{type: pwm_out, device: nano, pins: [9, 4], sample_time: 0.01}}
-          pwm2: {{type: pwm_out, device: nano, pins: [9], sample_time: 0.02}}
+          pwm2: {{type: pwm_out, device: nano, pins: [9], sample_time: 0.025}}
           led:  {{type: digital_out, device: nano, pin: 1, sample_time: 0.01}}
           adc:  {{type: analog_in, device: nano, channels: [0, 8], sample_time: 0.01}}
           ser:  {{type: serial_in, device: nano, sample_time: 0.01}}
@@ -176,7 +176,8 @@ def test_every_hardware_mistake_is_reported_at_once_with_its_place(capsys, tmp_p
     assert sorted(codes(text)) == sorted(["E442", "E443", "E445", "E442", "E442", "E447", "E440", "E441", "E441"])
     assert f"{path}:5:45: error[E442]: block 'pwm': pin D4 cannot be PWM on a Nano" in text
     assert f"{path}:6:45: error[E443]: pin D9 of device 'nano' is driven by 'pwm' and by 'pwm2'" in text
-    assert "hardware block 'pwm2' runs every 0.02 s, other hardware blocks every 0.01 s" in text
+    assert "hardware block 'pwm2' runs every 0.025 s, which is not a whole number of ticks of 0.01 s" in text
+    assert "give it a multiple of 0.01 s (e.g. 0.02)" in text
     assert "pin D1 cannot be written on a Nano" in text and "D0/D1 carry the serial link" in text
     assert "analog channel 8 not on a Nano" in text
     assert "block 'ser' (serial_in) is on device 'nano', whose protocol is linx" in text

@@ -11,6 +11,7 @@ shared machine.
 from __future__ import annotations
 
 import csv
+import math
 import os
 import signal
 import socket
@@ -24,7 +25,7 @@ import numpy as np
 import pytest
 
 import gflow
-from gflow import realtime
+from gflow import cli, realtime
 from gflow.hardware import linx
 from gflow.hardware.client import LinxClient
 from gflow.hardware.plants import BeamPlant, DiagramPlant, HallCalibration, volts_to_counts
@@ -473,6 +474,43 @@ def test_digital_out_writes_levels_when_they_change_and_leaves_0(tmp_path):
     assert levels[:-1] == [1, 0, 1, 0, 1, 0, 1][:len(levels) - 1]
     assert 5 <= len(levels) - 1 <= 7 and levels[-1] == 0 and board.digital_out[7] == 0
     np.testing.assert_array_equal(rt.result["led.y"], (rt.result["wave.y"] > 0.5).astype(float))
+
+
+def test_hardware_blocks_of_two_rates_talk_on_their_own_ticks(tmp_path):
+    """analog_in every 10 ms, pwm_out every 30 ms (same_tick): the run ticks at 10 ms, reads the
+    ADC every tick and sets the PWM every third one, with the commands its own hits computed."""
+    path = tmp_path / "two_rates.yaml"
+    path.write_text(textwrap.dedent("""\
+        gflow: 1
+        name: two_rates
+        simulation: {stop: 0.6}
+        blocks:
+          adc: {type: analog_in, device: nano, channels: [0], sample_time: 0.01}
+          cmd: {type: ramp, slope: 10.0}
+          pwm: {type: pwm_out, device: nano, pins: [9], supply: 12.0, sample_time: 0.03}
+        wires:
+          - cmd -> pwm
+        log: [adc.y, pwm.y]
+        devices:
+          nano: {protocol: linx, port: /dev/null, baud: 9600}
+        """))
+    assert cli.main(["check", "--target", "hardware", str(path)]) == 0
+    with VirtualNano(listen="pty", baud=115200, latency_ms=0.2, custom_command=False) as board:
+        rt = realtime.run(str(path), devices={"nano": board.url})
+        reads = sum(1 for t, cmd in board.frames if cmd.cmd == linx.CMD_ANALOG_READ)
+    assert rt.ended == "done", rt.message
+    ran = rt.ticks.ran
+    assert rt.ticks.period_s == pytest.approx(0.01) and ran >= 55
+    sets = [frame for t, frame in pwm_frames(board)]
+    writes = sets[:-1]  # the last one is the safe 0
+    assert reads == ran
+    # each write is the duty of the ramp at a 30 ms hit (10 V/s * 0.03 k on 12 V, 255 steps), in
+    # order; a tick the loaded machine skipped skips its write, so most hits, not all, are seen
+    duties = [w[9] for w in writes]
+    want = [int(math.floor(255 * min(10.0 * 0.03 * k / 12.0, 1.0) + 0.5)) for k in range(21)]
+    assert duties[0] == 0 and all(d in want for d in duties) and duties == sorted(duties)
+    assert len(set(duties)) == len(duties) and 0.7 * ran / 3 <= len(duties) <= ran / 3 + 1
+    assert sets[-1][9] == 0
 
 
 def test_serial_in_holds_the_latest_field_and_fails_when_the_lines_stop(tmp_path):

@@ -150,6 +150,19 @@ class BoundBlock:
     params: Params
     z: int | None = None
     sent: float | None = None   # digital_out: the level last written
+    period: float = 0.0         # its sample time; 0: every tick
+    offset: float = 0.0
+
+    def due(self, t: float) -> bool:
+        """Whether t is one of this block's sample hits (a slower block talks every few ticks)."""
+        if not self.period:
+            return True
+        k = round((t - self.offset) / self.period)
+        return k >= 0 and abs(t - (self.offset + k * self.period)) <= 1e-9 * max(self.period, abs(t))
+
+
+def _due(blocks: list[BoundBlock], t: float) -> list[BoundBlock]:
+    return [b for b in blocks if b.due(t)]
 
 
 def _bound_params(params: Params) -> Params:
@@ -241,6 +254,16 @@ def _command(Z, b: BoundBlock, t: float) -> float:
     return value
 
 
+def _channels(analog: list[BoundBlock]) -> list[int]:
+    """The analog channels these blocks read, each once, in the order they first appear."""
+    channels: list[int] = []
+    for b in analog:
+        for c in b.params.channel_list:
+            if c not in channels:
+                channels.append(c)
+    return channels
+
+
 class LinxDevice(Device):
     """A LINX board (stock LINX firmware or gflow's): analog_in, pwm_out, digital_out."""
 
@@ -252,14 +275,8 @@ class LinxDevice(Device):
         self.pwm_same = [b for b in blocks if b.kind == "pwm_out" and not b.params.delayed]
         self.dig_next = [b for b in blocks if b.kind == "digital_out" and b.params.delayed]
         self.dig_same = [b for b in blocks if b.kind == "digital_out" and not b.params.delayed]
-        channels: list[int] = []
-        for b in self.analog:
-            for c in b.params.channel_list:
-                if c not in channels:
-                    channels.append(c)
-        self.channels = channels
-        self._where = [[channels.index(c) for c in b.params.channel_list] for b in self.analog]
-        self._scale = [1.0] * len(self.analog)
+        self.channels = _channels(self.analog)
+        self._scale = {b.name: 1.0 for b in self.analog}
         self.pwm_pins = sorted({pin for b in self.pwm_next + self.pwm_same for pin in b.params.pin_list})
         self.digital_pins = sorted({int(b.params.pin) for b in self.dig_next + self.dig_same})
         self.reopened = 0
@@ -282,7 +299,7 @@ class LinxDevice(Device):
         if self.pwm_same or self.dig_same:
             self._worker = _Worker(f"gflow {self.name} writes")
         ref = self.client.info.ai_reference_uv * 1e-6
-        self._scale = [ref / b.params.divisor if b.params.unit == "volts" else 1.0 for b in self.analog]
+        self._scale = {b.name: ref / b.params.divisor if b.params.unit == "volts" else 1.0 for b in self.analog}
 
     @property
     def combined(self) -> bool:
@@ -315,23 +332,30 @@ class LinxDevice(Device):
             self._worker.wait()
 
     def before_hit(self, Z, t: float) -> None:
+        """At a tick, before the diagram's hits: the next_tick writes and the analog reads due now."""
         self._wait_writes()
         client = self.client
-        if self.dig_next:
-            levels = self._levels(self.dig_next, Z, t)
+        dig_next = _due(self.dig_next, t)
+        if dig_next:
+            levels = self._levels(dig_next, Z, t)
             if levels:
                 client.digital_write(levels)
-        duties = self._duties(self.pwm_next, Z, t) if self.pwm_next else None
-        if self.channels or duties:
-            counts = client.exchange(self.channels, pwm=duties)
-            for b, where, scale in zip(self.analog, self._where, self._scale):
-                vals = b.params.values
-                for n, k in enumerate(where):
-                    vals[n] = counts[k] * scale
+        pwm_next = _due(self.pwm_next, t)
+        duties = self._duties(pwm_next, Z, t) if pwm_next else None
+        analog = _due(self.analog, t)
+        channels = self.channels if len(analog) == len(self.analog) else _channels(analog)
+        if channels or duties:
+            counts = client.exchange(channels, pwm=duties)
+            for b in analog:
+                vals, scale = b.params.values, self._scale[b.name]
+                for n, c in enumerate(b.params.channel_list):
+                    vals[n] = counts[channels.index(c)] * scale
 
     def after_hit(self, Z, t: float) -> None:
-        duties = self._duties(self.pwm_same, Z, t) if self.pwm_same else None
-        levels = self._levels(self.dig_same, Z, t) if self.dig_same else None
+        """After the hits: the same_tick writes due now, in flight while the loop integrates on."""
+        pwm_same, dig_same = _due(self.pwm_same, t), _due(self.dig_same, t)
+        duties = self._duties(pwm_same, Z, t) if pwm_same else None
+        levels = self._levels(dig_same, Z, t) if dig_same else None
         if not duties and not levels:
             return
         client = self.client
@@ -430,7 +454,9 @@ class LinxDevice(Device):
         if self.dig_same:
             parts.append("digital write (when a level changes)")
         n = sum(1 for p in parts if "when" not in p)
-        return f"{n} frame{'s' if n != 1 else ''} a tick: {', then '.join(parts) or 'none'}"
+        slower = any(b.period and abs(b.period - min(x.period for x in self.blocks)) > 1e-12 for b in self.blocks)
+        most = "at most " if slower else ""  # a slower block's frames go out every few ticks
+        return f"{most}{n} frame{'s' if n != 1 else ''} a tick: {', then '.join(parts) or 'none'}"
 
     def summary(self) -> str:
         if self.client is not None:
@@ -581,7 +607,8 @@ def bind(checked, plan, urls: dict[str, str] | None = None) -> Binding:
             continue
         p = _bound_params(info.params)
         z = plan.z_slices[i][0] if i in plan.z_slices else None
-        b = BoundBlock(i, info.name, info.block.type_name, p, z)
+        period, offset = info.timing if isinstance(info.timing, tuple) else (0.0, 0.0)
+        b = BoundBlock(i, info.name, info.block.type_name, p, z, period=period, offset=offset)
         binding.params[i] = p
         binding.blocks.append(b)
         by_device.setdefault(p.device, []).append(b)
