@@ -33,3 +33,33 @@ def test_every_doc_the_readme_links_exists():
         readme = f.read()
     for link in re.findall(r"\]\(([\w/.-]+\.md)\)", readme):
         assert os.path.exists(os.path.join(ROOT, link)), link
+
+
+def test_the_block_writing_example_runs_and_passes_its_own_checks(tmp_path):
+    """docs/extending.md's Lag, defined in a fresh process (it must not join this session's registry):
+    its step response is 1 - (1 - y0) e^(-t/tau), and its kernel is fused into the run."""
+    import subprocess
+    import sys
+    import textwrap
+    text = open(os.path.join(ROOT, "docs", "extending.md"), encoding="utf-8").read()
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    diagram = tmp_path / "lag.yaml"
+    diagram.write_text(textwrap.dedent("""\
+        gflow: 1
+        simulation: {stop: 2.0, solver: rk4, step: 1.0e-3}
+        blocks:
+          s: {type: step}
+          l: {type: lag, tau: 0.5, y0: 0.2}
+        wires: [s -> l]
+        log: [l.y]
+        """))
+    check = code + textwrap.dedent(f"""
+        import numpy as np, gflow
+        m = gflow.load({str(diagram)!r})
+        r = m.run()
+        assert np.max(np.abs(r["l.y"] - (1 - 0.8 * np.exp(-r.t / 0.5)))) < 1e-12
+        assert "# K1 derivative" in m.system.source["rhs"]
+        print("ok")
+        """)
+    done = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
