@@ -515,9 +515,8 @@ class TransportDelay(Block):
         return p.delay
 
     def output(self, t, x, u, p):
-        if x.ndim == 2:  # a batch: the variants share the step times (and so count, head, times)
-            cols = [self.output(t, x[:, k], None, _column_params(p, k)) for k in range(x.shape[1])]
-            return np.array(cols, dtype=float)
+        if x.ndim == 2:
+            return _delayed_batch(t, x, p)
         n = p.buffer_size
         count = int(round(x[_COUNT]))
         tq = t - p.delay
@@ -526,6 +525,8 @@ class TransportDelay(Block):
         oldest = (int(round(x[_HEAD])) - count) % n
         times, values = x[_RING:_RING + n], x[_RING + n:]
         if tq < times[oldest]:
+            if count < n:  # a history that has not wrapped starts at t_first: not a state a run reaches
+                return float("nan")
             t_old, t_new = times[oldest], times[(oldest + count - 1) % n]
             need = int(np.ceil(2.0 * p.delay / ((t_new - t_old) / max(count - 1, 1)))) if t_new > t_old else 2 * n
             raise ValueError(f"its history of {n} points (buffer_size) no longer reaches back to t - delay = {tq:g} s: "
@@ -604,8 +605,58 @@ def pade(delay: float, order: int) -> tuple[np.ndarray, np.ndarray]:
     return num, den
 
 
-def _column_params(p, k: int):
-    """The parameters of variant k of a batch (stacked values along the last axis)."""
-    from gflow.block import Params
-    return Params(**{name: (v[..., k] if isinstance(v, np.ndarray) and v.ndim else v)
-                     for name, v in p.as_dict().items()})
+def _delayed_batch(t: float, x: np.ndarray, p) -> np.ndarray:
+    """TransportDelay.output for a batch, x of shape (k, B): every column's own ring searched at once
+    (a bisection of fixed length over the columns), then the same interpolation as one variant's."""
+    n = p.buffer_size
+    B = x.shape[1]
+    cols = np.arange(B)
+    count = np.rint(x[_COUNT]).astype(int)
+    head = np.rint(x[_HEAD]).astype(int) % n
+    tq = t - np.broadcast_to(np.asarray(p.delay, dtype=float), (B,))
+    times, values = x[_RING:_RING + n], x[_RING + n:]
+    initial = np.broadcast_to(np.asarray(p.initial, dtype=float), (B,))
+    before = (count <= 0) | ~(tq >= x[_FIRST])
+    cnt = np.maximum(count, 1)
+    oldest = (head - cnt) % n
+
+    def at(arr, i):  # arr[(oldest + i) % n] per column
+        return arr[(oldest + i) % n, cols]
+    # a variant whose history no longer reaches back gets NaN: that variant fails, the others run on
+    # (alone, the same variant stops with the error that says how large to make the buffer)
+    lost = ~before & (tq < at(times, 0))
+    last = cnt - 1
+    after = tq >= at(times, last)
+    lo, hi = np.zeros(B, dtype=int), np.maximum(last, 1)
+    for _ in range(max(1, int(np.ceil(np.log2(n))) + 1)):
+        mid = (lo + hi) // 2
+        go = at(times, mid) <= tq
+        lo, hi = np.where(go, mid, lo), np.where(go, hi, mid)
+    hi = np.minimum(lo + 1, last)
+    ti, tj, vi, vj = at(times, lo), at(times, hi), at(values, lo), at(values, hi)
+    h = np.where(tj > ti, tj - ti, 1.0)
+    d = (vj - vi) / h
+    if p.interpolation == "linear":
+        y = vi + (tq - ti) * d
+    else:
+        tiny = SAME_INSTANT * np.maximum(1.0, np.abs(ti))
+        tp, vp = at(times, lo - 1), at(values, lo - 1)
+        tn, vn = at(times, hi + 1), at(values, hi + 1)
+        di = np.where(lo > 0, _pchip_slopes(ti - tp, h, (vi - vp) / np.where(ti > tp, ti - tp, 1.0), d, tiny,
+                                            left=True), d)
+        dj = np.where(hi < last, _pchip_slopes(h, tn - tj, d, (vn - vj) / np.where(tn > tj, tn - tj, 1.0), tiny,
+                                               left=False), d)
+        s = (tq - ti) / h
+        s2, s3 = s * s, s * s * s
+        y = (2 * s3 - 3 * s2 + 1) * vi + (s3 - 2 * s2 + s) * h * di + (-2 * s3 + 3 * s2) * vj + (s3 - s2) * h * dj
+    y = np.where(after, at(values, last), y)
+    return np.where(before, initial, np.where(lost, np.nan, y))
+
+
+def _pchip_slopes(h1, h2, d1, d2, tiny, left: bool):
+    """_pchip_slope over arrays: the Fritsch-Carlson slope from secants d1 (over h1) and d2 (over h2)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w1, w2 = 2 * h2 + h1, h2 + 2 * h1
+        fc = np.where(d1 * d2 > 0.0, (w1 + w2) / (w1 / d1 + w2 / d2), 0.0)
+    one_sided = d2 if left else d1  # the secant of the segment itself
+    return np.where((h1 <= tiny) | (h2 <= tiny), one_sided, fc)

@@ -382,7 +382,11 @@ def check_batch(system: BatchedSystem, plan, group: list[Prepared], settings: Si
                 except Exception as e:  # noqa: BLE001 - a block that cannot take stacked parameters
                     return f"its {what} raised {type(e).__name__}: {e}", ndims
                 for k, one in singles.items():
-                    want = call(one, X[:, k].copy())
+                    try:
+                        want = call(one, X[:, k].copy())
+                    except Exception as e:  # noqa: BLE001 - alone it fails where the batch did not
+                        return (f"its {what} raised {type(e).__name__} for variant {group[k].index} run alone, "
+                                f"not in the batch: {e}"), ndims
                     if what == "outputs" and not ndims:
                         ndims = [int(np.ndim(v)) for v in want]
                     if not _agree(got, want, k):

@@ -296,3 +296,15 @@ def test_transport_delay_variants_batched_equal_the_shifted_sine(tmp_path, key, 
         want = np.where(t >= delay, k * np.sin(4 * np.pi * (t - delay)), 0.0)
         np.testing.assert_allclose(o.result["d.y"], want, rtol=0, atol=1e-9)
         np.testing.assert_allclose(o.result["d.y"], a.result["d.y"], rtol=0, atol=1e-12)
+
+
+def test_a_delay_buffer_too_small_for_one_variant_fails_that_variant_only(tmp_path):
+    """In a batch the variant whose history no longer reaches back goes NaN; it is run again alone, which says why."""
+    p = tmp_path / "delayed.yaml"
+    p.write_text(DELAYED.replace("delay: 0.1}", "delay: 0.1, buffer_size: 150}"))
+    outs, alone, reports = batch_and_alone(str(p), ["d.delay"], [{"d.delay": 0.05}, {"d.delay": 0.2}])
+    assert reports[0].batched
+    assert not outs[0].error and not alone[0].error
+    np.testing.assert_allclose(outs[0].result["d.y"], alone[0].result["d.y"], rtol=0, atol=1e-12)
+    assert outs[0].batched and not outs[1].batched
+    assert "raise buffer_size (to about" in outs[1].error and "raise buffer_size (to about" in alone[1].error
