@@ -82,7 +82,7 @@ class Sum(Block):
         return y
 
     def kernel(self, p):
-        if p.two:
+        if p.two in ("+-", "++"):  # as output's two-input cases; the others through the general sum
             return Kernel(output=(f"y0 = u0 {p.two[1]} u1",))
         return Kernel(output=("y0 = 0.0" + "".join(f" + u{i}" for i in p.plus) + "".join(f" - u{i}" for i in p.minus),))
 

@@ -379,7 +379,7 @@ KERNEL_VARIANTS: dict[str, list[dict]] = {
     "step": [{"t_step": 0.37, "initial": -2.0, "final": 3.0}],
     "ramp": [{"slope": -2.0, "t_start": 0.2, "initial": 1.0}],
     "sine": [{"amplitude": 2.0, "frequency": 3.0, "phase": 0.5, "offset": -1.0}],
-    "sum": [{"signs": "+-"}, {"signs": "-+-+"}],
+    "sum": [{"signs": "+-"}, {"signs": "-+"}, {"signs": "--"}, {"signs": "-"}, {"signs": "-+-+"}],
     "product": [{"ops": "***"}, {"ops": "*/"}],
     "min_max": [{"function": "max", "n": 3}, {"function": "min", "n": 1}],
     "saturation": [{"lower": -np.inf, "upper": 0.5}],
