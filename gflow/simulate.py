@@ -213,7 +213,7 @@ class Simulation:
     def _run(self, batch: int | None):
         """The loop, as a generator: each command sent is EVENTS or a time to advance to."""
         system, s, stats = self.system, self.settings, self.stats
-        tab = s.tableau
+        tab = s.tableau.with_tolerances(s.rtol, s.atol)
         plan = system.plan
         t0, tf = s.start, s.stop
         tol = self.tol
@@ -226,7 +226,8 @@ class Simulation:
         bps = collect_breakpoints(system, t0, tf)
         n_bps = len(bps)
         has_rates = bool(plan.rates)
-        step_fn = stepper(tab)  # the tableau's generated step, looked up once
+        step_fn = stepper(tab)  # the method's generated step, looked up once
+        evals = tab.evals_per_step(x.shape[0])  # derivative evaluations a step adds
         bi = 0
         out_dt = s.output_step
         n_grid = int(math.floor((tf - t0) / out_dt * (1 + 1e-12) + 1e-9))
@@ -316,7 +317,7 @@ class Simulation:
                     # a step ending on a breakpoint integrates the source's value before the jump
                     t_cap = _before(t_new) if clamped and abs(t_new - t_bp) <= tol else math.inf
                     x_new, K = step_fn(rhs, t, x, h_try, k1, t_cap)
-                    stats.nfev += tab.stages - 1
+                    stats.nfev += evals
                     if tab.adaptive:
                         err = (error_norm(tab, K, h_try, x, x_new, s.rtol, s.atol) if alive is None
                                else _worst_error(tab, K, h_try, x, x_new, s, alive))
@@ -515,13 +516,8 @@ def _nonfinite(system: CompiledSystem, tab, t: float, x, h: float, K, t_cap: flo
     points = []
     if at is not None:
         points.append(at)
-    if K is not None:  # the stages of the failing step, in order
-        points.append((t, x))
-        for n, (ci, coefs) in enumerate(tab.rows, start=1):
-            if n >= len(K):
-                break
-            xi = x + sum(h * w * K[j] for j, w in coefs) if coefs else x
-            points.append((min(t + ci * h, t_cap), xi))
+    if K is not None:  # the points the failing step evaluated f at, in order
+        points.extend(tab.stage_points(t, x, h, K, t_cap))
     else:
         points.append((t, x))
     for tp, xp in points:

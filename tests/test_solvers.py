@@ -1,4 +1,4 @@
-"""Runge-Kutta tableaux and step-size control: order conditions, convergence slopes, rejection and recovery."""
+"""The solvers of SOLVERS and step-size control: order conditions of the tableaux, convergence slopes of every method, rejection and recovery."""
 
 from __future__ import annotations
 
@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from gflow.solvers import (MAX_FACTOR, MIN_FACTOR, SAFETY, SOLVERS, ButcherTableau, error_norm, hermite, rk_step,
-                           step_factor)
+from gflow.solvers import (MAX_FACTOR, MIN_FACTOR, ROSENBROCK23, SAFETY, SOLVERS, ButcherTableau, RosenbrockMethod,
+                           error_norm, hermite, rk_step, step_factor)
 
 ALL = list(SOLVERS.values())
 ADAPTIVE = [t for t in ALL if t.adaptive]
+TABLEAUX = [t for t in ALL if isinstance(t, ButcherTableau)]  # the explicit Runge-Kutta methods
+ADAPTIVE_TABLEAUX = [t for t in TABLEAUX if t.adaptive]
 
 
 # --- order conditions, from the rooted trees (Butcher; Hairer I, II.2) ---------------------
@@ -68,14 +70,14 @@ def test_tree_counts_are_right():
     assert [len(trees(n)) for n in range(1, 7)] == [1, 1, 2, 4, 9, 20]
 
 
-@pytest.mark.parametrize("tab", ALL, ids=lambda t: t.name)
+@pytest.mark.parametrize("tab", TABLEAUX, ids=lambda t: t.name)
 def test_order_conditions_hold_up_to_the_declared_order_and_not_beyond(tab):
     for q in range(1, tab.order + 1):
         assert order_defect(tab.A, tab.b, q) < 1e-14, f"order {q} condition fails"
     assert order_defect(tab.A, tab.b, tab.order + 1) > 1e-6, "the method is of higher order than declared"
 
 
-@pytest.mark.parametrize("tab", ADAPTIVE, ids=lambda t: t.name)
+@pytest.mark.parametrize("tab", ADAPTIVE_TABLEAUX, ids=lambda t: t.name)
 def test_embedded_weights_have_the_declared_error_order(tab):
     for q in range(1, tab.err_order + 1):
         assert order_defect(tab.A, tab.b_err, q) < 1e-14
@@ -83,7 +85,7 @@ def test_embedded_weights_have_the_declared_error_order(tab):
     assert tab.err_order < tab.order  # the estimate is the difference of two orders
 
 
-@pytest.mark.parametrize("tab", ALL, ids=lambda t: t.name)
+@pytest.mark.parametrize("tab", TABLEAUX, ids=lambda t: t.name)
 def test_tableau_is_consistent(tab):
     assert np.allclose(np.triu(tab.A), 0.0)
     assert np.allclose(tab.A.sum(axis=1), tab.c)
@@ -104,6 +106,45 @@ def test_bad_tableaux_are_refused_on_construction():
         ButcherTableau("x", a=((), (1.0,)), b=(0.5, 0.5), c=(0.0, 1.0), order=2, fsal=True)
     with pytest.raises(ValueError, match="err_order"):
         ButcherTableau("x", a=((), (1.0,)), b=(0.5, 0.5), c=(0.0, 1.0), order=2, b_err=(1.0, 0.0))
+    with pytest.raises(ValueError, match="d must lie"):
+        RosenbrockMethod("x", d=0.5, e32=1.0)
+
+
+# --- the Rosenbrock method: its stability function, from one step on y' = lambda y ----------
+
+def rosenbrock_growth(z: complex | float) -> complex:
+    """R(z) = y1/y0 of one rosenbrock23 step of size 1 on y' = z y (a linear f: the Jacobian is exact).
+
+    A complex z = a + bi is the real system [[a, -b], [b, a]]; one step maps it by a matrix
+    whose eigenvalues are R(z) and its conjugate."""
+    z = complex(z)
+    A = np.array([[z.real, -z.imag], [z.imag, z.real]])
+
+    def f(t, y):
+        return A @ y
+    method = ROSENBROCK23.with_tolerances(1.0, 1.0)  # the Jacobian's increments on the scale of the state, 1
+    M = np.column_stack([rk_step(f, 0.0, e, 1.0, method, f(0.0, e))[0] for e in np.eye(2)])
+    ev = np.linalg.eigvals(M)
+    return complex(ev[np.argmax(ev.imag)] if z.imag > 0 else ev[0])
+
+
+def test_rosenbrock_stability_function_is_the_papers():
+    """R(z) = 1 + z w (2 - w + z w / 2), w = 1/(1 - d z): Shampine & Reichelt's formula on y' = z y, worked by hand."""
+    d = 1.0 / (2.0 + math.sqrt(2.0))
+    assert math.isclose(ROSENBROCK23.d, d) and math.isclose(ROSENBROCK23.e32, 6.0 + math.sqrt(2.0))
+    for z in (-0.3, -2.0, -50.0, -1.0 + 3.0j):
+        w = 1.0 / (1.0 - d * z)
+        assert abs(rosenbrock_growth(z) - (1 + z * w * (2 - w + z * w / 2))) < 1e-7 * abs(z)
+
+
+def test_rosenbrock_is_l_stable_and_second_order_at_zero():
+    # L-stable: |R| <= 1 on the left half-plane, R -> 0 at infinity (a stiff mode is damped in one step)
+    for z in (-1e-3, -1.0, -10.0, -1e4, 1e3j, -1e2 + 1e2j, -1e-2 + 50j):
+        assert abs(rosenbrock_growth(z)) <= 1.0 + 1e-12, z
+    assert abs(rosenbrock_growth(-1e8)) < 1e-7
+    # order 2 (not 3): R(z) - e^z ~ C z^3 with C != 0 for small z
+    c = [(rosenbrock_growth(z) - np.exp(z)) / z ** 3 for z in (1e-2, 5e-3)]
+    assert abs(c[0] - c[1]) < 0.01 * abs(c[0]) and abs(c[0]) > 1e-3
 
 
 # --- convergence on a smooth linear ODE with a known solution ------------------------------
