@@ -488,7 +488,8 @@ def _finite_row(row) -> bool:
     except (TypeError, ValueError):  # signals of different shapes
         return all(_finite(v) for v in row)
     # a total can overflow although every value is finite: then look at each
-    return bool(np.all(np.isfinite(total))) or all(_finite(v) for v in row)
+    ok = math.isfinite(total) if isinstance(total, float) else bool(np.all(np.isfinite(total)))
+    return ok or all(_finite(v) for v in row)
 
 
 def _origin(system: CompiledSystem, t: float, x):

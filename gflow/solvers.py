@@ -422,12 +422,15 @@ def dense_output(tab: ButcherTableau, t0: float, x0, t1: float, x1, ks, f1, t: f
         return hermite(t0, x0, ks[0], t1, x1, f1, t)
     h = t1 - t0
     theta = (t - t0) / h
-    w = tab.P @ np.cumprod(np.full(tab.P.shape[1], theta))
-    acc = x0
-    for j, wj in enumerate(w):
-        if wj != 0.0:
-            acc = acc + (h * wj) * ks[j]
-    return acc
+    powers, p = [], 1.0
+    for _ in range(tab.P.shape[1]):
+        p *= theta
+        powers.append(p)
+    w = tab.P.dot(powers) * h
+    # one contraction over the stages (one run: (s,) @ (s, n); a batch: over (s, n, B)), not s array updates
+    if np.ndim(x0) == 1:
+        return x0 + w.dot(np.array(ks))
+    return x0 + np.tensordot(w, ks, axes=1)
 
 
 def hermite(t0: float, x0, f0, t1: float, x1, f1, t: float):
