@@ -53,9 +53,35 @@ class Diagnostic:
         return self.format()
 
 
+def edit_distance(a: str, b: str) -> int:
+    """Optimal string alignment distance: insertions, deletions, substitutions and swaps of two
+    neighbouring characters each count 1 (rk54 is one swap from rk45)."""
+    prev2, prev = None, list(range(len(b) + 1))
+    for i in range(1, len(a) + 1):
+        cur = [i] + [0] * len(b)
+        for j in range(1, len(b) + 1):
+            cost = 0 if a[i - 1] == b[j - 1] else 1
+            cur[j] = min(prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + cost)
+            if prev2 is not None and i > 1 and j > 1 and a[i - 1] == b[j - 2] and a[i - 2] == b[j - 1]:
+                cur[j] = min(cur[j], prev2[j - 2] + 1)
+        prev2, prev = prev, cur
+    return prev[len(b)]
+
+
 def closest(word: str, choices: Iterable[str]) -> str | None:
-    """The choice closest to word (difflib), or None when none is close."""
-    close = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.6)
+    """The choice closest to word, or None when none is close: the fewest edits (a typo's swap,
+    slip or missing letter), ties to the same length, then difflib's similarity for the rest."""
+    word = str(word)
+    names = [str(c) for c in choices]
+    if not names:
+        return None
+    scored = [(edit_distance(word.lower(), c.lower()), abs(len(c) - len(word)),
+               -difflib.SequenceMatcher(None, word, c).ratio(), k) for k, c in enumerate(names)]
+    d, dl, _, k = min(scored)
+    tied = sum(1 for e in scored if e[:2] == (d, dl))
+    if d <= max(1, len(word) // 3) and tied == 1:  # u3 among u1, u2: no one choice is the typo
+        return names[k]
+    close = difflib.get_close_matches(word, names, n=1, cutoff=0.6)
     return close[0] if close else None
 
 

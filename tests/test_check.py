@@ -179,7 +179,7 @@ def test_shorthand_is_fine_for_one_port():
 def test_unknown_solver_and_setting():
     text = edit("solver: rk4", "solver: rk54")
     d = one(text)
-    assert d.code == "E120" and d.fix == "did you mean 'rk4'?" and at(d) == where(text, 2, "rk54")
+    assert d.code == "E120" and d.fix == "did you mean 'rk45'?" and at(d) == where(text, 2, "rk54")
     text = edit("step: 0.01", "step: 0.01, output_stp: 0.1")
     d = one(text)
     assert d.code == "E121" and d.fix == "did you mean 'output_step'?" and at(d) == where(text, 2, "output_stp")
@@ -436,3 +436,16 @@ def test_the_hardware_target_uses_the_hardware_entry():
     text = edit("pid:  {type: gain, k: 2.0}", "pid:  {type: gain, k: 2.0, hardware: {type: gain, k: 5.0}}")
     checked = check_diagram(load_diagram_text(textwrap.dedent(text), "d.yaml"), target="hardware")
     assert checked.atoms[2].info.params.k == 5.0
+
+
+@pytest.mark.parametrize("word,choices,want", [
+    ("rk54", ["euler", "heun", "rk4", "rk23", "rk45"], "rk45"),        # a swap is one edit, as a slip is
+    ("motr", ["ref", "motor", "meas"], "motor"),
+    ("transfer_fuction", ["transfer_function", "state_space"], "transfer_function"),
+    ("Gain", ["gain", "sum"], "gain"),
+    ("u3", ["u1", "u2"], None),                                        # two equally near: no guess
+    ("xyz", ["kp", "ki"], None),
+])
+def test_did_you_mean_takes_the_fewest_edits_and_does_not_guess_between_equals(word, choices, want):
+    from gflow.errors import closest
+    assert closest(word, choices) == want
