@@ -11,11 +11,14 @@ Method (documented in docs/linear.md):
   can be linearized (an ITAE measured on a saturated step says little about them);
 - it is measured on the simulated diagram itself, so saturation blocks and the PID's own
   output limits (with its anti-windup) are honoured exactly as the loop will run;
-- the search is Nelder-Mead on the logarithms of the non-zero gains (a zero gain stays
-  zero: tune a PI by writing kd: 0), starting from the diagram's gains, with a budget of
-  simulations; the best gains are then verified with the diagram's own solver settings.
-Each evaluation re-prepares only the PID's parameters and recompiles the plan (milliseconds);
-the plan, checks and state layout are built once.
+- the search runs on the logarithms of the non-zero gains (a zero gain stays zero: tune a PI
+  by writing kd: 0) in ROUNDS rounds (search_gains): a Latin hypercube about the diagram's
+  gains, then about the best so far in a box that shrinks or grows, with the minimisers of
+  quadratic models and points chosen on a radial-basis surrogate of every run so far. Each
+  round's candidates are simulated together as one batch (gflow.batch: the PID's gains
+  stacked along a batch axis, checked against candidates run alone), which costs 5 to 9 single
+  runs however many candidates it holds; the rounds, not the candidates, are what is paid for.
+  The best gains are then verified alone, with the diagram's own solver settings.
 """
 
 from __future__ import annotations
@@ -33,10 +36,20 @@ GAINS = ("kp", "ki", "kd")
 OVERSHOOT_WEIGHT = 20.0       # objective x (1 + this per % of overshoot above the bound): nearly a wall
 PHASE_MARGIN_WEIGHT = 0.2     # objective x (1 + this per degree of phase margin short of --min-phase-margin)
 UNSTABLE_FACTOR = 1e3         # objective x this when the linearized closed loop is unstable (with that bound)
-SIMPLEX_STEP = 0.4            # initial simplex: each log-gain +0.4 (x 1.5)
-XATOL = 0.005                 # stop when the simplex is within 0.5 % in every gain
-FATOL = 1e-4                  # ... and the objective within 0.01 % of the start's
-DEFAULT_EVALS = 60
+ROUNDS = 4                    # batches of candidates (each one simulation of the whole batch)
+FIRST_ROUND = 48              # round 1: a Latin hypercube in the box about the diagram's gains
+LOCAL_PER_ROUND = 48          # later rounds: a Latin hypercube in the box about the best so far ...
+GLOBAL_PER_ROUND = 48         # ... and as many chosen on a surrogate of every run so far
+DEFAULT_EVALS = 1 + FIRST_ROUND + (ROUNDS - 1) * (LOCAL_PER_ROUND + GLOBAL_PER_ROUND)
+BOX = 1.0                     # the first box: each log-gain +-1 (x/÷ e) about the diagram's
+SHRINK = 0.35                 # the box about a best that stayed inside its middle shrinks so ...
+GROW = 1.5                    # ... and about one that moved out of it grows so (a valley is followed)
+REACH = 3.0                   # the surrogate's candidates: within +-3 of the diagram's log-gains (x/÷ 20)
+MODEL_CANDIDATES = 6          # minimisers of a quadratic model, with growing safety margins on the bounds
+SURROGATE_SAMPLES = 4000      # candidates scored on the surrogate per round
+SURROGATE_WEIGHTS = (0.5, 0.8, 0.95)  # surrogate value vs distance from the runs so far, cycled
+SEED = 20240611               # the search is deterministic: the same diagram gives the same gains
+VERIFY_TRIES = 3              # best candidates verified alone before giving up on the bound
 
 
 @dataclass
@@ -61,7 +74,7 @@ class TuneResult:
     start: Evaluation
     best: Evaluation
     verified: Evaluation
-    evaluations: int
+    evaluations: int          # simulations of the search (the start included; the verification not)
     wall_s: float
     limits: list[str] = field(default_factory=list)
     search_settings: str = ""
@@ -70,6 +83,8 @@ class TuneResult:
     start_margins: tuple | None = None   # small signal (phase margin deg, gain margin, stable)
     tuned_margins: tuple | None = None
     min_phase_margin: float | None = None
+    batches: int = 0          # batches run (0: every candidate alone)
+    batch_why: str = ""       # why candidates ran one by one, if they did
 
     def set_line(self, diagram: str) -> str:
         sets = " ".join(f"--set {self.block}.{k}={_g(v)}" for k, v in self.best.gains.items())
@@ -168,7 +183,7 @@ def ends_at_limit(t, u, lo: float, hi: float) -> bool:
 
 
 class _Evaluator:
-    """Runs the diagram with candidate gains; one plan, the PID's parameters re-prepared per run."""
+    """Runs the diagram with candidate gains, alone or many as one batch; the plan is built once."""
 
     def __init__(self, model, i: int, ref_name: str, out_name: str, method: str, bound: float, band: float,
                  limits=(), min_pm: float | None = None):
@@ -185,7 +200,15 @@ class _Evaluator:
         extra = [sig for _, sig, _, _ in self.limits if sig not in (ref_name, out_name)]
         checked = replace(model.plan.checked, log=[ref_name, out_name] + list(dict.fromkeys(extra)))
         self.plan = replace(model.plan, checked=checked)
-        self.count = 0
+        self.count = 0            # simulations, batched or alone
+        self.batches = 0          # batches run
+        self.batch_why = ""       # why candidates are run one by one ('' while batches pass their check)
+        self.margin_limit = math.inf  # with min_pm: margins only of candidates whose objective is below this
+        from .batch import declared_values, resolve_targets
+        self.name = atom.info.name
+        self.keys = GAINS
+        self.targets = resolve_targets(checked, [f"{self.name}.{k}" for k in GAINS])
+        self.base = {t.atom: declared_values(checked, t.atom) for t in self.targets}
 
     def params(self, gains: dict):
         raw = dict(self.raw)
@@ -217,12 +240,70 @@ class _Evaluator:
         return rep.margins.phase, rep.margins.gain, rep.stable
 
     def __call__(self, gains: dict, settings) -> Evaluation:
+        """One run of the diagram alone with these gains (the reference a batch must agree with)."""
         from .compile import compile_plan
-        from .metrics import step_metrics
         from .simulate import simulate
         self.count += 1
         system = compile_plan(self.plan, {self.i: self.params(gains)})
-        res = simulate(system, settings)
+        return self.score(gains, simulate(system, settings), settings)
+
+    def many(self, candidates: list[dict], settings) -> list[Evaluation]:
+        """Each candidate's evaluation, from one batched simulation of them all (gflow.batch).
+
+        The batch is checked first against candidates compiled alone (gflow.batch.check_batch); a
+        batch that fails its check, or stops, runs its candidates one by one (and so do later
+        rounds: self.batch_why says why). A candidate whose column diverges scores infinity.
+        """
+        from .batch import _column, check_batch, make_batch, prepare_variant
+        from .errors import GflowError
+        from .simulate import simulate
+        if len(candidates) < 2 or self.batch_why:
+            return [self(g, settings) for g in candidates]
+        out: list[Evaluation | None] = [None] * len(candidates)
+        groups: dict[tuple, list] = {}
+        for k, g in enumerate(candidates):
+            pv = prepare_variant(self.plan.checked, self.targets, k, {f"{self.name}.{n}": g[n] for n in self.keys},
+                                 self.base, settings.stop)
+            if pv.error:
+                out[k] = Evaluation(dict(g), math.inf, math.inf, failure=pv.error)
+            else:
+                groups.setdefault(pv.key, []).append(pv)
+        for group in groups.values():
+            why = "a structure of its own" if len(group) < 2 else ""
+            if not why:
+                try:
+                    system, plan = make_batch(self.plan.checked, group)
+                    why, ndims = check_batch(system, plan, group, settings)
+                except GflowError as e:
+                    why = f"it cannot be planned: {e}"
+            if why:
+                if len(group) > 1:
+                    self.batch_why = why  # the block code is the same for every candidate: stop batching
+                for pv in group:
+                    out[pv.index] = self(candidates[pv.index], settings)
+                continue
+            res = simulate(system, settings, batch=len(group))
+            if res.interrupted:
+                raise KeyboardInterrupt
+            self.count += len(group)
+            self.batches += 1
+            if res.error is not None:  # the batch stopped as a whole: its candidates run alone say why
+                self.batch_why = f"the batch stopped: {res.error}"
+                for pv in group:
+                    out[pv.index] = self(candidates[pv.index], settings)
+                continue
+            for k, pv in enumerate(group):
+                g = candidates[pv.index]
+                if k in res.stats.failed_variants:  # diverged: its column went NaN/Inf (the others ran on)
+                    out[pv.index] = Evaluation(dict(g), math.inf, math.inf, failure=(
+                        f"NaN or Inf at t = {res.stats.failed_variants[k]:g} s"))
+                else:
+                    out[pv.index] = self.score(g, _column(res, k, ndims), settings)
+        return out
+
+    def score(self, gains: dict, res, settings) -> Evaluation:
+        """The penalised objective of one run's traces."""
+        from .metrics import step_metrics
         if res.error is not None or len(res.t) < 3:
             return Evaluation(dict(gains), math.inf, math.inf, failure=str(res.error or "no samples"))
         t, r, y = res.t, res[self.ref_name], res[self.out_name]
@@ -232,12 +313,18 @@ class _Evaluator:
             m = step_metrics(t, y, reference=r, band=self.band)
         except ValueError as e:
             return Evaluation(dict(gains), math.inf, math.inf, failure=str(e))
-        integral = error_integral(t, r, y, m.step_time, self.method)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging candidate scores inf
+            integral = error_integral(t, r, y, m.step_time, self.method)
         excess = max(0.0, m.overshoot - self.bound) if math.isfinite(m.overshoot) else 0.0
         e = Evaluation(dict(gains), integral * (1.0 + OVERSHOOT_WEIGHT * excess), integral, m)
         e.limited = [text.split(" ")[0] for text, sig, lo, hi in self.limits if ends_at_limit(t, res[sig], lo, hi)]
         e.feasible = excess == 0.0
-        if self.min_pm is not None:
+        # the margin can only raise the objective: a candidate already above margin_limit (the best
+        # answer so far) cannot become the answer, so its linearization (milliseconds) is skipped;
+        # it is then no answer either, and its objective is the lower bound it has
+        if self.min_pm is not None and not e.objective < self.margin_limit:
+            e.feasible = False
+        elif self.min_pm is not None:
             e.margins = self.small_signal(gains)
             if e.margins is not None:
                 pm, _, stable = e.margins
@@ -248,6 +335,165 @@ class _Evaluator:
         return e
 
 
+# --- the search: a few rounds, each one batch of candidates -----------------------------------
+
+def _lhs(rng, m: int, n: int) -> np.ndarray:
+    """m points of a Latin hypercube in [0, 1)^n: each coordinate's m strata hit once."""
+    return (np.argsort(rng.random((n, m)), axis=1).T + rng.random((m, n))) / m
+
+
+def _quadratic(X: np.ndarray) -> np.ndarray:
+    """The terms of a full quadratic in the columns of X: 1, x_a, x_a x_b (a <= b)."""
+    n = X.shape[1]
+    return np.stack([np.ones(len(X))] + [X[:, a] for a in range(n)]
+                    + [X[:, a] * X[:, b] for a in range(n) for b in range(a, n)], axis=1)
+
+
+def model_candidates(Z: np.ndarray, evals: list[Evaluation], center, w, bound: float, min_pm: float | None,
+                     rng, k: int = MODEL_CANDIDATES) -> list[np.ndarray]:
+    """Minimisers in the box of quadratic least-squares models of the log error integral, with the
+    overshoot (and phase margin) modelled too and kept within growing margins of their bounds."""
+    n = Z.shape[1]
+    need = (n + 1) * (n + 2)  # twice the model's coefficients
+    f = np.array([e.error_integral for e in evals])
+    ov = np.array([e.metrics.overshoot if e.metrics is not None else np.nan for e in evals])
+    near = np.all(np.abs(Z - center) <= 2 * w, axis=1)
+    inside = near & np.isfinite(f) & (f > 0) & np.isfinite(ov)
+    if inside.sum() < need:
+        return []
+    obj = np.array([e.objective for e in evals])
+    S = 2 * rng.random((SURROGATE_SAMPLES * 5, n)) - 1
+    Q = _quadratic(S)
+
+    def fit(mask, y):
+        """The model of y over the points in mask, the better half weighted more (a local fit), at S."""
+        rank = np.argsort(np.argsort(obj[mask]))
+        weight = np.where(rank < mask.sum() // 2, 1.0, 0.3)
+        A = _quadratic((Z[mask] - center) / w) * weight[:, None]
+        return Q @ np.linalg.lstsq(A, y[mask] * weight, rcond=None)[0]
+
+    pf, po = fit(inside, np.log(np.where(inside, f, 1.0))), fit(inside, ov)
+    pp = None
+    if min_pm is not None:  # the margins known (linearized, and not skipped as hopeless)
+        pm = np.array([(e.margins[0] if e.margins[2] else -90.0) if e.margins is not None else np.nan
+                       for e in evals])
+        known = inside & np.isfinite(pm)
+        if known.sum() >= need:
+            pp = fit(known, np.clip(np.nan_to_num(pm, nan=0.0), -90.0, 180.0))
+    out = []
+    for margin in np.linspace(0.0, 0.3, k):
+        ok = po <= bound * (1 - margin) - margin
+        if pp is not None:
+            ok &= pp >= min_pm * (1 + margin) + margin
+        if ok.any():
+            out.append(center + S[np.flatnonzero(ok)[np.argmin(pf[ok])]] * w)
+    return out
+
+
+def _distances(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Euclidean distances between the rows of A and of B (through one matrix product)."""
+    d2 = np.sum(A * A, axis=1)[:, None] + np.sum(B * B, axis=1)[None, :] - 2.0 * (A @ B.T)
+    return np.sqrt(np.maximum(d2, 0.0))
+
+
+def surrogate_candidates(Z: np.ndarray, objective: np.ndarray, center, sigma: float, m: int, rng,
+                         lo, hi) -> np.ndarray:
+    """m points chosen on a cubic radial-basis surrogate of log objective fitted to every run so far:
+    each the best of a weighted sum of the surrogate's value and closeness to the runs (and to the
+    points already chosen), the weight cycled from exploring to exploiting (Regis & Shoemaker's
+    stochastic RBF method); the candidates scored are perturbations of the best and points of the box."""
+    N, n = Z.shape
+    fin = np.isfinite(objective) & (objective > 0)
+    y = np.full(N, np.nan)
+    y[fin] = np.log(objective[fin])
+    top = np.nanmax(y) if fin.any() else 0.0
+    y = np.where(fin, y, top + 1.0)              # a failed run: worse than any that ran
+    y = np.minimum(y, np.median(y) + 2.0)        # so a few huge values do not flatten the rest
+    D = _distances(Z, Z)
+    P = np.hstack([np.ones((N, 1)), Z])
+    A = np.block([[D ** 3, P], [P.T, np.zeros((n + 1, n + 1))]])
+    coef = np.linalg.lstsq(A, np.concatenate([y, np.zeros(n + 1)]), rcond=None)[0]
+    lam, lin = coef[:N], coef[N:]
+    p = min(1.0, max(0.5, 2.0 / n))             # the share of coordinates each perturbation moves
+    C = np.vstack([center + sigma * rng.standard_normal((SURROGATE_SAMPLES, n))
+                   * (rng.random((SURROGATE_SAMPLES, n)) < p),
+                   lo + (hi - lo) * rng.random((SURROGATE_SAMPLES // 4, n))])
+    dC = _distances(C, Z)
+    value = dC ** 3 @ lam + lin[0] + C @ lin[1:]
+    value = (value - value.min()) / (np.ptp(value) + 1e-300)
+    dist = dC.min(axis=1)
+    out = []
+    for j in range(m):
+        wgt = SURROGATE_WEIGHTS[j % len(SURROGATE_WEIGHTS)]
+        near = 1 - (dist - dist.min()) / (np.ptp(dist) + 1e-300)
+        k = int(np.argmin(wgt * value + (1 - wgt) * near))
+        out.append(C[k])
+        dist = np.minimum(dist, np.sqrt(np.sum((C - C[k]) ** 2, axis=1)))
+    return np.array(out)
+
+
+def search_gains(ev: _Evaluator, start: Evaluation, start_gains: dict, free: list[str], settings,
+                 max_evals: int, *, batch: bool = True, progress=None) -> list[Evaluation]:
+    """Every evaluation of the search on the log gains (start first): ROUNDS batches of candidates.
+
+    Round 1: a Latin hypercube in a box of +-BOX about the diagram's log gains. Each later round:
+    a Latin hypercube in a box about the best so far (the box shrinks when the best stayed in its
+    middle and grows when it moved out, so a valley is followed) with the minimisers of quadratic
+    models fitted in that box, and, but in the last round, points chosen on a surrogate of all
+    runs so far (which also explores). Every round is one batched simulation (gflow.batch), so a
+    round of ~100 candidates costs several single runs, not ~100. max_evals caps the simulations (start
+    included); batch=False runs the same candidates one by one.
+    """
+    rng = np.random.default_rng(SEED)
+    n = len(free)
+    z0 = np.log([start_gains[k] for k in free])
+
+    def gains(z) -> dict:
+        g = dict(start_gains)
+        g.update({k: float(math.exp(v)) for k, v in zip(free, z)})
+        return g
+
+    Z, evals = [z0], [start]
+    center, w = z0.copy(), np.full(n, BOX)
+    sigma, best_so_far = BOX, start.objective
+    for r in range(ROUNDS):
+        room = max_evals - len(evals)
+        if room <= 0:
+            break
+        if r == 0:
+            cand = center + w * (2 * _lhs(rng, min(FIRST_ROUND, room), n) - 1)
+        else:
+            n_local = min(LOCAL_PER_ROUND, room)
+            n_global = min(GLOBAL_PER_ROUND, room - n_local)
+            if r == ROUNDS - 1:  # the last round refines: all its candidates about the best
+                n_local, n_global = n_local + n_global, 0
+            cand = center + w * (2 * _lhs(rng, n_local, n) - 1)
+            model = model_candidates(np.array(Z), evals, center, w, ev.bound, ev.min_pm, rng)[:n_local]
+            if model:
+                cand[len(cand) - len(model):] = model
+            if n_global:
+                objective = np.array([e.objective for e in evals])
+                cand = np.vstack([cand, surrogate_candidates(np.array(Z), objective, center, sigma, n_global, rng,
+                                                             z0 - REACH, z0 + REACH)])
+        candidates = [gains(z) for z in cand]
+        found = ev.many(candidates, settings) if batch else [ev(g, settings) for g in candidates]
+        Z += list(cand)
+        evals += found
+        best = min(range(len(evals)), key=lambda k: (not evals[k].feasible, evals[k].objective))
+        if evals[best].feasible:
+            ev.margin_limit = evals[best].objective
+        moved = np.abs(Z[best] - center) > 0.5 * w
+        w = np.where(moved, np.maximum(GROW * w, np.abs(Z[best] - center)), SHRINK * w)
+        center = Z[best]
+        if not evals[best].objective < best_so_far * (1 - 1e-3):
+            sigma *= 0.5  # no progress: the surrogate's perturbations look closer
+        best_so_far = min(best_so_far, evals[best].objective)
+        if progress:
+            progress(len(evals), evals[best])
+    return evals
+
+
+
 def _settings_text(s) -> str:
     s = s.resolved()
     step = f"step {s.step:g} s" if not s.tableau.adaptive else f"rtol {s.rtol:g}, max_step {s.max_step:g} s"
@@ -256,10 +502,13 @@ def _settings_text(s) -> str:
 
 def tune(model, block: str, output: str, *, reference: str | None = None, overshoot: float = 5.0,
          method: str = "itae", max_evals: int = DEFAULT_EVALS, search: dict | None = None,
-         band: float = 0.02, min_phase_margin: float | None = None, progress=None) -> TuneResult:
-    """Tune the pid `block` of `model` (a gflow Model) for the step from `reference` to `output`."""
-    from scipy.optimize import minimize
+         band: float = 0.02, min_phase_margin: float | None = None, progress=None,
+         batch: bool = True) -> TuneResult:
+    """Tune the pid `block` of `model` (a gflow Model) for the step from `reference` to `output`.
 
+    progress(n, best), if given, hears after each round the simulations so far and the best
+    evaluation; batch=False runs the same candidates one by one (as a check, or to compare).
+    """
     from .settings import SimSettings
     if method not in METHODS:
         raise UsageError(f"gflow tune: unknown method '{method}'; methods: {', '.join(METHODS)}")
@@ -288,41 +537,32 @@ def tune(model, block: str, output: str, *, reference: str | None = None, oversh
     if not math.isfinite(start.objective):
         raise UsageError(f"gflow tune: the diagram's own gains give no usable run ({start.failure}); "
                          "start from gains that simulate")
-    scale = start.objective
-    evals: list[Evaluation] = [start]
-
-    def gains_of(z):
-        g = dict(start_gains)
-        for k, v in zip(free, z):
-            g[k] = float(math.exp(v))
-        return g
-
-    def f(z):
-        e = ev(gains_of(z), s_search)
-        evals.append(e)
-        if progress:
-            progress(len(evals), e)
-        return e.objective / scale if math.isfinite(e.objective) else 1e300
-
-    z0 = np.log([start_gains[k] for k in free])
-    simplex = np.vstack([z0] + [z0 + SIMPLEX_STEP * np.eye(len(free))[k] for k in range(len(free))])
-    minimize(f, z0, method="Nelder-Mead", options={"maxfev": max(max_evals - 1, len(free) + 1), "xatol": XATOL,
-                                                    "fatol": FATOL, "initial_simplex": simplex})
-    # the bound is a constraint: among runs that meet it the smallest error integral wins
-    feasible = [e for e in evals if e.feasible]
-    best = min(feasible or evals, key=lambda e: e.objective)
+    evals = search_gains(ev, start, start_gains, free, s_search, max_evals, batch=batch, progress=progress)
+    searched = ev.count  # the verification below is not part of the --max-evals budget
+    ev.margin_limit = math.inf
+    # the bound is a constraint: among runs that meet it the smallest error integral wins; a batch
+    # agrees with a run alone only to the solver's tolerance, so the answer is the best one that
+    # meets the bound alone too, run with the diagram's own settings
     same = s_search.__dict__ == base.__dict__
-    verified = best if same else ev(best.gains, base)
+    ranked = sorted((e for e in evals if e.feasible), key=lambda e: e.objective) or \
+        [min(evals, key=lambda e: e.objective)]
+    best, verified = ranked[0], None
+    for e in ranked[:VERIFY_TRIES]:
+        v = e if e is start and same else ev(e.gains, base)
+        if verified is None or (v.feasible and not verified.feasible):
+            best, verified = e, v
+        if v.feasible or not e.feasible:
+            break
     start_v = start if same else ev(start_gains, base)
-    res = TuneResult(block, out_name, ref_name, method, overshoot, start_v, best, verified, ev.count,
+    res = TuneResult(block, out_name, ref_name, method, overshoot, start_v, best, verified, searched,
                      time.perf_counter() - t0, [text for text, _, _, _ in limits], _settings_text(s_search),
-                     _settings_text(base))
+                     _settings_text(base), batches=ev.batches, batch_why=ev.batch_why)
     if verified.metrics is not None and verified.metrics.overshoot > overshoot + 1e-9:
         res.notes.append(f"the best gains overshoot {verified.metrics.overshoot:.3g} % > {overshoot:g} %: "
                          "the bound could not be met within the search (raise --max-evals or the bound)")
     res.start_margins, res.tuned_margins = ev.small_signal(start_gains), ev.small_signal(best.gains)
     res.min_phase_margin = min_phase_margin
-    if min_phase_margin is not None and not best.feasible:
+    if min_phase_margin is not None and not verified.feasible:
         res.notes.append(f"no run met both the overshoot bound and the phase margin of {min_phase_margin:g} deg")
     for e, who in ((start_v, "the diagram's gains"), (verified, "the tuned gains")):
         if e.limited:
@@ -330,6 +570,8 @@ def tune(model, block: str, output: str, *, reference: str | None = None, oversh
                              f"reference is not reachable within the limits, so no gains can remove the error")
     if best is start:
         res.notes.append("no better gains found than the diagram's")
+    if ev.batch_why:
+        res.notes.append(f"candidates were run one by one, not batched: {ev.batch_why}")
     return res
 
 
@@ -342,8 +584,9 @@ def format_result(res: TuneResult, diagram: str) -> str:
         out.append("limits honoured (they are in the simulated loop): " + "; ".join(res.limits))
     else:
         out.append("no output limits on the way from the controller to the output")
-    out.append(f"search: Nelder-Mead on log gains from the diagram's, {res.evaluations} simulations "
-               f"({res.search_settings}), {res.wall_s:.1f} s")
+    how = f"in {res.batches} batch{'es' if res.batches != 1 else ''}" if res.batches else "one by one"
+    out.append(f"search: rounds of candidates on log gains about the diagram's, {res.evaluations} simulations "
+               f"{how} ({res.search_settings}), the best verified alone, {res.wall_s:.1f} s")
     if res.verify_settings != res.search_settings:
         out.append(f"verified with the diagram's settings ({res.verify_settings})")
     a, b = res.start, res.verified

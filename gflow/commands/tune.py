@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from ..tuning import DEFAULT_EVALS, ROUNDS
 from .common import add_set_option, parse_sets
 
 
@@ -12,9 +13,10 @@ def register(sub) -> None:
         "tune", help="tune a PID's gains on the simulated loop (ITAE under an overshoot bound)",
         description="Search the gains of the pid block BLOCK that minimise the ITAE (or ISE, IAE) of the "
                     "reference-to-output step of the simulated diagram, with the overshoot at most "
-                    "--overshoot %%. The diagram's saturations and the PID's own limits stay in the loop, so "
-                    "the gains honour them. Nelder-Mead on the log gains from the diagram's gains (zero gains "
-                    "stay zero); the result is verified with the diagram's solver settings and printed with "
+                    "--overshoot %. The diagram's saturations and the PID's own limits stay in the loop, so "
+                    "the gains honour them. The search runs on the log gains about the diagram's gains (zero "
+                    "gains stay zero) in a few rounds, each round's candidates simulated together as one "
+                    "batch; the result is verified alone with the diagram's solver settings and printed with "
                     "its metrics and a --set line.",
         epilog="example: gflow tune diagrams/maglev_pid.yaml --block pid --output beam.y --overshoot 5")
     p.add_argument("diagram", help="the diagram file (YAML)")
@@ -27,7 +29,10 @@ def register(sub) -> None:
                    help="the error integral to minimise (default itae)")
     p.add_argument("--min-phase-margin", type=float, metavar="DEG",
                    help="also require this phase margin of the linearized loop broken at the pid's output")
-    p.add_argument("--max-evals", type=int, default=60, metavar="N", help="simulations allowed (default 60)")
+    p.add_argument("--max-evals", type=int, default=DEFAULT_EVALS, metavar="N",
+                   help=f"simulations allowed, batched or alone (default {DEFAULT_EVALS}: {ROUNDS} rounds)")
+    p.add_argument("--no-batch", dest="batch", action="store_false",
+                   help="simulate the candidates one by one (the same search, slower; a check of the batches)")
     p.add_argument("--band", type=float, default=0.02, help="settling band for the printed metrics (default 0.02)")
     g = p.add_argument_group("search settings (default: the diagram's; the result is verified with the diagram's)")
     g.add_argument("--search-solver", metavar="NAME", help="solver for the search, e.g. rk4")
@@ -47,11 +52,11 @@ def run(args) -> int:
         search.update(min_step=None, max_step=None)
 
     def progress(n, e):
-        print(f"\r  {n} simulations, objective {e.objective:.4g}   ", end="", file=sys.stderr, flush=True)
+        print(f"\r  {n} simulations, best objective {e.objective:.4g}   ", end="", file=sys.stderr, flush=True)
 
     res = tune(model, args.block, args.output, reference=args.reference, overshoot=args.overshoot,
                method=args.method, max_evals=args.max_evals, search=search, band=args.band,
-               min_phase_margin=args.min_phase_margin,
+               min_phase_margin=args.min_phase_margin, batch=args.batch,
                progress=progress if sys.stderr.isatty() else None)
     if sys.stderr.isatty():
         print(file=sys.stderr)
