@@ -104,6 +104,7 @@ class PID(Block):
         p.has_d = p.kd != 0.0
         p.mode = p.anti_windup if p.limited else "none"
         p.discrete = p.sample_time is not None
+        p.kdn = p.kd * p.n if p.n is not None else 0.0  # one factor (stacked per variant in a batch)
         if p.discrete:
             T = p.sample_time
             p.T = T
@@ -155,7 +156,7 @@ class PID(Block):
         if p.has_p:
             v = v + p.kp * ep
         if p.has_d:
-            v = v + p.kd * p.n * (ed - x[1])
+            v = v + p.kdn * (ed - x[1])
         return v, ei, ed
 
     # sampled form: z = [I[k-1], D[k-1], e_d[k-1]]
@@ -174,7 +175,11 @@ class PID(Block):
         return self._limit(self._continuous(x, u, p)[0], p)
 
     def derivative(self, t, x, u, p):
-        v, ei, ed = self._continuous(x, u, p)
+        if p.mode == "none":  # no anti-windup: the unclipped output is not needed (a batch's hot path)
+            _, ei, ed = self._errors(u, p)
+            v = None
+        else:
+            v, ei, ed = self._continuous(x, u, p)
         dx = np.empty_like(x)
         dx[0] = self._windup(p.ki * ei, v, p, p.kb)
         if p.has_d:
@@ -194,7 +199,7 @@ class PID(Block):
         if p.has_p:
             v += f" + {lit(p.kp)} * {ep}"
         if p.has_d:
-            v += f" + {lit(p.kd * p.n)} * ({ed} - x1)"
+            v += f" + {lit(p.kdn)} * ({ed} - x1)"
         lo, hi = lit(p.lo), lit(p.hi)
         if not p.limited:
             out = [f"y0 = {v}"] if u_fed(p) else ["y0 = x0"]

@@ -14,6 +14,7 @@ arrives unpacked into floats q0, q1, ... and the derivatives leave as one array.
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 from typing import Callable
@@ -45,6 +46,25 @@ class CompiledSystem:
         fn = self._hits.get(rates)
         if fn is None:
             fn = self._hits[rates] = _build_hit(self, rates)
+        return fn
+
+    def float_step(self, tab, rtol: float, atol: float) -> Callable | None:
+        """step(t, x, h, k1, t_cap) -> (x_new, stages, err) of an explicit tableau in floats (solvers'
+        float_stepper_source on this system's rhs_floats), or None where it does not apply: a batch,
+        no continuous state or too many, a method that is not a tableau, atol 0 (a division by 0)."""
+        from .solvers import ButcherTableau, float_stepper_source
+        F = self._namespace.get("rhs_floats")
+        if F is None or not isinstance(tab, ButcherTableau) or (tab.adaptive and not atol > 0):
+            return None
+        key = ("float_step", tab.name, rtol, atol)
+        fn = self._hits.get(key)
+        if fn is None:
+            code = float_stepper_source(tab, self.plan.n_x, rtol, atol)
+            name = f"step_{tab.name}"
+            self.source[name] = code
+            ns = {"F": F, "array": np.array, "sqrt": math.sqrt}
+            exec(compile(code, f"<gflow plan: {name}>", "exec"), ns)
+            fn = self._hits[key] = ns["step"]
         return fn
 
     def reset(self, batch: int | None = None) -> np.ndarray:
@@ -184,6 +204,21 @@ def _function(name: str, args: str, body: list[str], x_slices: dict | None = Non
     return f"def {name}({args}):\n" + "".join(f"    {line}\n" for line in (views + body or ["pass"]))
 
 
+FLOAT_STEP_STATES = 16  # up to this many continuous states a single run steps in floats
+
+
+def _float_function(name: str, body: list[str], x_slices: dict, n_x: int) -> str:
+    """A generated function of (t, q0, ..., q<n-1>); blocks called among the kernels get their views
+    of an array made from the floats."""
+    args = "t, " + ", ".join(f"q{k}" for k in range(n_x))
+    used = sorted({int(m) for line in body for m in _VIEW.findall(line)})
+    head = []
+    if used:
+        head.append("x = array((" + "".join(f"q{k}, " for k in range(n_x)) + "), float)")
+        head += [f"xs{i} = x[{x_slices[i][0]}:{x_slices[i][1]}]" for i in used]
+    return f"def {name}({args}):\n" + "".join(f"    {line}\n" for line in head + body)
+
+
 def block_kernels(plan: ExecutionPlan, params: dict[int, Params]) -> dict[int, Kernel]:
     """The kernels of the blocks that have one for these (scalar) parameters; the others are called.
 
@@ -248,7 +283,9 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
     if fused:
         for i in cont:
             body.extend(gen.derivative(i))
-        body.append("return array((" + "".join(f"d{k}, " for k in range(plan.n_x)) + "), float)")
+        derivs = "".join(f"d{k}, " for k in range(plan.n_x))
+        floats_body = body + [f"return ({derivs})"]
+        body.append(f"return array(({derivs}), float)")
     else:
         body.append("dx = empty_like(x)")
         for i in cont:
@@ -257,6 +294,9 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
         body.append("return dx")
     n_x = plan.n_x
     src = {"rhs": _function("rhs", "t, x", body, plan.x_slices, n_x)}
+    if fused and 0 < n_x <= FLOAT_STEP_STATES:
+        # the same right-hand side on floats in and out, for the float step (float_step below)
+        src["rhs_floats"] = _float_function("rhs_floats", floats_body, plan.x_slices, n_x)
 
     need = gen.closure(log_atoms, set())
     src["signals"] = _function("signals", "t, x", gen.outputs(need, set()) + [log_tuple], plan.x_slices, n_x)

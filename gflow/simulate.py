@@ -227,6 +227,8 @@ class Simulation:
         n_bps = len(bps)
         has_rates = bool(plan.rates)
         step_fn = stepper(tab)  # the method's generated step, looked up once
+        # a single run of a fused system steps in floats, its error norm included (None: the arrays' step)
+        float_step = system.float_step(tab, s.rtol, s.atol) if batch is None else None
         evals = tab.evals_per_step(x.shape[0])  # derivative evaluations a step adds
         bi = 0
         out_dt = s.output_step
@@ -316,11 +318,16 @@ class Simulation:
                     t_new = t_event if clamped else t + h_try
                     # a step ending on a breakpoint integrates the source's value before the jump
                     t_cap = _before(t_new) if clamped and abs(t_new - t_bp) <= tol else math.inf
-                    x_new, K = step_fn(rhs, t, x, h_try, k1, t_cap)
+                    if float_step is not None:
+                        x_new, K, err = float_step(t, x, h_try, k1, t_cap)
+                    else:
+                        x_new, K = step_fn(rhs, t, x, h_try, k1, t_cap)
+                        err = None
                     stats.nfev += evals
                     if tab.adaptive:
-                        err = (error_norm(tab, K, h_try, x, x_new, s.rtol, s.atol) if alive is None
-                               else _worst_error(tab, K, h_try, x, x_new, s, alive))
+                        if err is None:
+                            err = (error_norm(tab, K, h_try, x, x_new, s.rtol, s.atol) if alive is None
+                                   else _worst_error(tab, K, h_try, x, x_new, s, alive))
                         if not err <= 1.0:  # also catches NaN
                             if h_try > s.min_step * (1 + 1e-9):
                                 # NaN/Inf in a trial step: shrink as much as allowed and retry
@@ -590,6 +597,9 @@ def _block_error(system: CompiledSystem, i: int, what: str, local: dict, exc: Ex
     if i in plan.x_slices and "x" in local:
         a, b = plan.x_slices[i]
         st = np.asarray(local["x"])[a:b].tolist()
+    elif i in plan.x_slices and f"q{plan.x_slices[i][0]}" in local:  # the state as the float code's locals
+        a, b = plan.x_slices[i]
+        st = [float(local[f"q{k}"]) for k in range(a, b)]
     elif i in plan.z_slices:
         a, b = plan.z_slices[i]
         st = np.asarray(system.Z)[a:b].tolist()

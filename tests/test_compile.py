@@ -111,3 +111,46 @@ log: [g.y]
     want = 3.0 * (1.0 - np.exp(-r.t))
     np.testing.assert_allclose(np.asarray(r["g.y"])[:, 0], want, rtol=1e-7)
     np.testing.assert_allclose(np.asarray(r["g.y"])[:, 1], 2.0 * want, rtol=1e-7)
+
+
+@pytest.mark.parametrize("solver", ["euler", "heun", "rk4", "rk23", "rk45"])
+def test_the_float_step_is_the_array_step_and_its_error_norm(solver):
+    """A single run steps in floats (solvers.float_stepper_source): the same state, stages and error
+    norm as the tableau's array step and error_norm, at random states, to rounding."""
+    from gflow.solvers import SOLVERS, error_norm, stepper
+    model = gflow.load(os.path.join(ROOT, "diagrams", "maglev_leadlag.yaml"))
+    system, tab = model.system, SOLVERS[solver]
+    fstep = system.float_step(tab, 1e-6, 1e-9)
+    assert fstep is not None
+    rng = np.random.default_rng(2)
+    for t, h in ((0.0, 1e-4), (0.3, 2e-3), (1.1, 1e-2)):
+        x = rng.standard_normal(model.plan.n_x)
+        k1 = system.rhs(t, x)
+        want_x, want_k = stepper(tab)(system.rhs, t, x, h, k1, np.inf)
+        got_x, got_k, err = fstep(t, x, h, k1, np.inf)
+        np.testing.assert_allclose(got_x, want_x, rtol=1e-13, atol=1e-13)
+        for g, w in zip(got_k, want_k):
+            np.testing.assert_allclose(g, w, rtol=1e-13, atol=1e-10)
+        if tab.adaptive:
+            assert err == pytest.approx(error_norm(tab, want_k, h, x, want_x, 1e-6, 1e-9), rel=1e-12)
+        else:
+            assert err is None
+
+
+def test_a_run_in_floats_and_one_in_arrays_agree(monkeypatch):
+    from gflow.compile import CompiledSystem
+    path = os.path.join(ROOT, "diagrams", "maglev_pid_unlimited.yaml")
+    a = gflow.load(path).run()
+    monkeypatch.setattr(CompiledSystem, "float_step", lambda self, tab, rtol, atol: None)
+    b = gflow.load(path).run()
+    assert abs(a.stats.steps - b.stats.steps) <= 2
+    np.testing.assert_allclose(a["beam.y"], b["beam.y"], rtol=0, atol=1e-9)
+
+
+def test_no_float_step_where_it_does_not_apply():
+    from gflow.solvers import SOLVERS
+    model = gflow.load(os.path.join(ROOT, "diagrams", "maglev_pid.yaml"))
+    assert model.system.float_step(SOLVERS["rosenbrock23"], 1e-6, 1e-9) is None  # not a tableau
+    assert model.system.float_step(SOLVERS["rk45"], 1e-6, 0.0) is None            # atol 0: a division by 0
+    batch = compile_plan(model.plan, fused=False)
+    assert batch.float_step(SOLVERS["rk45"], 1e-6, 1e-9) is None                  # a batch keeps arrays

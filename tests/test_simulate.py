@@ -330,6 +330,8 @@ def test_the_reference_check_would_see_an_aliased_first_stage(tmp_path, monkeypa
             return x_new, ks
         return aliasing
     monkeypatch.setattr(sim, "stepper", aliasing_stepper)
+    from gflow.compile import CompiledSystem
+    monkeypatch.setattr(CompiledSystem, "float_step", lambda self, tab, rtol, atol: None)  # the arrays' step
     r = model(tmp_path, SATURATED_LOOP).run()
     assert np.max(np.abs(r["plant.y"] - saturated_loop_reference(r.t))) > 2e-6
 
@@ -361,11 +363,17 @@ def test_statistics_count_what_happened(tmp_path, solver):
                                                                       ", rtol: 1.0e-6")))
     calls = [0]
     rhs = m.system.rhs
+    floats = m.system._namespace["rhs_floats"]  # what a single run's float step calls
 
     def counting(t, x):
         calls[0] += 1
         return rhs(t, x)
+
+    def counting_floats(t, *q):
+        calls[0] += 1
+        return floats(t, *q)
     m.system.rhs = counting
+    m.system._namespace["rhs_floats"] = counting_floats
     r = m.run()
     st = r.stats
     assert st.solver == solver and st.nfev == calls[0] > 0
