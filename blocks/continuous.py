@@ -470,14 +470,15 @@ class TransportDelay(Block):
     points. Between them the output is, by default, the shape-preserving cubic (PCHIP) through
     them: smooth, so an adaptive solver does not see a kink at every recorded point (with
     `interpolation: linear`, as Simulink's block, the paper's PID loop delayed 3 ms takes three
-    times as many rejected steps), accurate to O(h^3) on smooth inputs, without overshoot at a
-    delayed jump; where the input itself has a kink its slope there is averaged over the two
-    neighbouring steps (linear interpolation is exact across a kink between straight pieces). The output reads only the past, so the block has no direct
-    feedthrough and a delay breaks an algebraic loop. Where the delay is shorter than a
-    step, t - delay lies past the last recorded point and the output holds that point:
-    choose max_step (or step) at most the delay for an exact delay. A jump of a source comes out
-    as a jump, `delay` later (the engine records both sides of it and lands a step on its
-    echo); a jump the solver did not know of comes out spread over the step that crossed it. The buffer must hold delay / step points
+    times as many rejected steps), accurate to O(h^3) on smooth inputs and without overshoot at
+    a delayed jump; where the input itself has a kink its slope there is averaged over the two
+    neighbouring steps (linear interpolation is exact across a kink between straight pieces).
+    The output reads only the past, so the block has no direct feedthrough and a delay breaks
+    an algebraic loop. Where the delay is shorter than a step, t - delay lies past the last
+    recorded point and the output holds that point: choose max_step (or step) at most the
+    delay for an exact delay. A jump of a source comes out as a jump, `delay` later (the engine
+    records both sides of it and lands a step on its echo); a jump the solver did not know of
+    comes out spread over the step that crossed it. The buffer must hold delay / step points
     (with rk4 at 1e-4 s a 50 ms delay needs 500): when the history no longer reaches back to
     t - delay the run stops with an error saying how large to make it.
     Use it for dead time in a plant (a conveyor, a pipe) or for the latency of a link.
