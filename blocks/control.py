@@ -30,10 +30,14 @@ class PID(Block):
     it further out; `back_calculation` feeds kb (y - v) into the integrator (v the unclipped
     output, kb the tracking gain in 1/s, required; ki/kp is a common choice); `none`
     integrates regardless (to show windup). Without limits the three are the same.
-    In continuous time clamping may slide along a limit (the integrator switches between
-    integrating and holding while the output stays at the limit); a variable-step solver at
-    tight tolerances then takes very many small steps: use back_calculation, a fixed-step
-    solver or the sampled form for such runs.
+    In continuous time the clamp is a mode, as in Simulink: decided after every accepted
+    solver step and held over the next one, so the integrator's right-hand side is smooth
+    inside every step. Where the output slides along a limit (the unclipped output held at
+    it while the error changes) the clamp then switches from step to step instead of inside
+    them, and an adaptive solver keeps its step: deciding it inside the steps, at every
+    stage, cost the paper's PID loop 30 times the steps (tests/blocks/test_control.py). The
+    price is that a clamp takes effect up to one step late, an integrator overshoot of at
+    most ki e h.
 
     Inputs: the error u = r - y by default. With `setpoint_weighting: true` the block takes
     the setpoint `r` and the measurement `ym` instead, and acts with the proportional term
@@ -114,6 +118,14 @@ class PID(Block):
             p.kiT = p.ki * T
         return p
 
+    def n_modes(self, p):
+        return 1 if p.mode == "clamping" and not p.discrete else 0  # 1.0: the integrator is clamped
+
+    def modes(self, t, x, u, p):
+        """Clamp from this accepted point on: the output beyond a limit and ki e pushing it further."""
+        v, ei, _ = self._continuous(x, u, p)
+        return (self._windup(p.ki * ei, v, p, None) != p.ki * ei,)
+
     def input_ports(self, p):
         return self.WEIGHTED_INPUTS if p.setpoint_weighting else self.inputs
 
@@ -138,12 +150,15 @@ class PID(Block):
     def _limit(self, v, p):
         return clip(v, p.lo, p.hi) if p.limited else v
 
-    def _windup(self, rate, v, p, kb):
+    def _windup(self, rate, v, p, kb, m=None):
         """The integrator's input (ki e, or its increment) corrected for anti-windup; v unclipped output.
 
-        kb is the tracking gain per unit of the rate: kb (continuous) or kb T (sampled).
+        kb is the tracking gain per unit of the rate: kb (continuous) or kb T (sampled); m the
+        clamp mode held over the step (continuous clamping; None: decided from v and rate now).
         """
         if p.mode == "clamping":
+            if m is not None:
+                return np.where(m != 0.0, 0.0, rate)
             return np.where(((v > p.hi) & (rate > 0)) | ((v < p.lo) & (rate < 0)), 0.0, rate)
         if p.mode == "back_calculation":
             return rate + kb * (self._limit(v, p) - v)
@@ -174,14 +189,14 @@ class PID(Block):
             return self._limit(self._sampled(x, u, p)[0], p)
         return self._limit(self._continuous(x, u, p)[0], p)
 
-    def derivative(self, t, x, u, p):
-        if p.mode == "none":  # no anti-windup: the unclipped output is not needed (a batch's hot path)
-            _, ei, ed = self._errors(u, p)
+    def derivative(self, t, x, u, p, m=None):
+        if p.mode == "none" or (m is not None and p.mode == "clamping"):
+            _, ei, ed = self._errors(u, p)  # the unclipped output is not needed (a batch's hot path)
             v = None
         else:
             v, ei, ed = self._continuous(x, u, p)
         dx = np.empty_like(x)
-        dx[0] = self._windup(p.ki * ei, v, p, p.kb)
+        dx[0] = self._windup(p.ki * ei, v, p, p.kb, None if m is None else m[0])
         if p.has_d:
             dx[1] = p.n * (ed - x[1])
         return dx
@@ -207,7 +222,7 @@ class PID(Block):
             out = [f"w3 = {v}" if u_fed(p) else "w3 = x0", f"y0 = {lo} if w3 < {lo} else {hi} if w3 > {hi} else w3"]
         der = [f"w4 = {lit(p.ki)} * {ei}"]
         if p.mode == "clamping":
-            der.append(f"dx0 = 0.0 if (w3 > {hi} and w4 > 0) or (w3 < {lo} and w4 < 0) else w4")
+            der.append("dx0 = 0.0 if m0 else w4")  # the clamp, held over the step (modes)
         elif p.mode == "back_calculation":
             der.append(f"dx0 = w4 + {lit(p.kb)} * (({lo} if w3 < {lo} else {hi} if w3 > {hi} else w3) - w3)")
         else:
@@ -215,7 +230,7 @@ class PID(Block):
         if p.has_d:
             der.append(f"dx1 = {lit(p.n)} * ({ed} - x1)")
         # the derivative may run without the output (when nothing in the loop reads it): self-contained
-        need_v = p.mode != "none"
+        need_v = p.mode == "back_calculation"
         return Kernel(output=tuple((errors if u_fed(p) else []) + out),
                       derivative=tuple(errors + ([f"w3 = {v}"] if need_v else []) + der))
 

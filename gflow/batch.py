@@ -370,7 +370,14 @@ def check_batch(system: BatchedSystem, plan, group: list[Prepared], settings: Si
             for k, one in singles.items():
                 one.reset()
                 one.Z[...] = Zp[:, k]
+            if plan.n_m:  # modes held at random values (0 or 1) for the derivatives, then decided
+                Mp = rng.integers(0, 2, system.M.shape).astype(float)
+                system.M[...] = Mp
+                for k, one in singles.items():
+                    one.M[...] = Mp[:, k]
             calls = [("outputs", lambda sys, x: sys.init(t, x)), ("derivatives", lambda sys, x: sys.rhs(t, x))]
+            if plan.n_m:
+                calls.append(("mode updates", lambda sys, x: (sys.mode_update(t, x), sys.M.copy())[1]))
             if plan.major:
                 calls.append(("each-step updates", lambda sys, x: (sys.major_update(t, x), sys.Z)[1]))
             for r in plan.rates:

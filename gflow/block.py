@@ -25,7 +25,14 @@ How to add a block type (one class in one module of blocks/):
    with numpy ufuncs so a batch of variants (arrays) runs through the same code.
 7. Sources with discontinuities in time list them in `breakpoints(p, stop)` so variable-step
    solvers land on them.
-8. Optionally, for speed: `kernel(p)` returns the same arithmetic as statements on Python
+8. A continuous block whose right-hand side switches (a clamping integrator) may declare
+   `n_modes` (an int or a method of p): mode values held constant over each solver step and
+   set after every accepted step by `modes(t, x, u, p)` (returns one value per mode). Its
+   `derivative(t, x, u, p, m)` then gets them as `m` (None from a caller outside the engine,
+   which must then decide the switch itself). Holding the switch over a step keeps the
+   right-hand side smooth inside every step, so an adaptive solver does not chatter where a
+   trajectory slides along the switching surface (Simulink's modes do the same).
+9. Optionally, for speed: `kernel(p)` returns the same arithmetic as statements on Python
    floats (gflow/kernel.py says which names and operations a kernel may use), fused into a
    single run's compiled functions in place of the method calls. Blocks with sampled or
    MAJOR state keep their methods. The contract test checks every kernel against the methods.
@@ -155,6 +162,7 @@ class Block:
     outputs: ClassVar[tuple[Port, ...]] = (Port("y"),)
     params: ClassVar[tuple[Param, ...]] = ()
     n_states: ClassVar[Any] = 0
+    n_modes: ClassVar[Any] = 0  # values held over each step, set by `modes` (continuous blocks)
     sample_time: ClassVar[Any] = None
     direct_feedthrough: ClassVar[Any] = True
     linear: ClassVar[bool] = False  # True: `linearize` gives an exact LTI model
@@ -216,6 +224,17 @@ class Block:
     def state_size(self, p: Params) -> int:
         n = self.n_states
         return int(n(p) if callable(n) else n)
+
+    def mode_count(self, p: Params) -> int:
+        n = self.n_modes
+        return int(n(p) if callable(n) else n)
+
+    def initial_modes(self, p: Params) -> np.ndarray:
+        return np.zeros(self.mode_count(p))
+
+    def modes(self, t, x, u, p):
+        """The mode values from this accepted point on (a tuple, one per mode); see n_modes."""
+        raise NotImplementedError(f"{self.type_name} declares modes but no modes()")
 
     def timing(self, p: Params):
         """None (continuous), MAJOR, or (period, offset) in seconds."""
@@ -314,6 +333,8 @@ class BlockInfo:
     timing: Any
     feedthrough: bool
     x0: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    n_modes: int = 0
+    m0: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def instantiate(name: str, cls: type[Block], params: Params) -> BlockInfo:
@@ -322,5 +343,8 @@ def instantiate(name: str, cls: type[Block], params: Params) -> BlockInfo:
     p = block.prepare(params)
     n = block.state_size(p)
     x0 = np.asarray(block.initial_state(p), dtype=float).reshape(-1) if n else np.zeros(0)
+    timing = block.timing(p)
+    n_m = block.mode_count(p) if timing is None and n else 0
+    m0 = np.asarray(block.initial_modes(p), dtype=float).reshape(-1) if n_m else np.zeros(0)
     return BlockInfo(name, block, p, tuple(block.input_ports(p)), tuple(block.output_ports(p)),
-                     n, block.timing(p), block.feedthrough(p), x0)
+                     n, timing, block.feedthrough(p), x0, n_m, m0)

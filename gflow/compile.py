@@ -40,6 +40,8 @@ class CompiledSystem:
     source: dict[str, str]   # generated code, for `gflow check --plan --code` and debugging
     _hits: dict
     _namespace: dict
+    M: np.ndarray = None                 # modes of continuous blocks (held over each step)
+    mode_update: Callable | None = None  # (t, x) -> bool: modes set after an accepted step; True if one changed
 
     def hit(self, rates: frozenset) -> Callable:
         """(t, x) -> logged tuple: outputs with fresh values for blocks of these rates, then updates."""
@@ -76,6 +78,8 @@ class CompiledSystem:
         else:
             x0 = self.x0.copy()
         self.Z = self._namespace["Z"] = z0
+        m0 = _initial_m(self.plan)
+        self.M = self._namespace["M"] = m0 if batch is None else np.repeat(m0[:, None], batch, axis=1)
         for k in range(len(self.H)):
             self.H[k] = 0.0
         return x0
@@ -86,6 +90,13 @@ def _initial_z(plan: ExecutionPlan) -> np.ndarray:
     for i, (a, b) in plan.z_slices.items():
         z0[a:b] = plan.checked.atoms[i].info.x0
     return z0
+
+
+def _initial_m(plan: ExecutionPlan) -> np.ndarray:
+    m0 = np.zeros(plan.n_m)
+    for i, (a, b) in plan.m_slices.items():
+        m0[a:b] = plan.checked.atoms[i].info.m0
+    return m0
 
 
 def _initial_x(plan: ExecutionPlan) -> np.ndarray:
@@ -113,6 +124,9 @@ class _Gen:
             a, b = self.plan.x_slices[i]
             names.update({f"x{k}": f"q{a + k}" for k in range(b - a)})
             names.update({f"dx{k}": f"d{a + k}" for k in range(b - a)})
+        if i in self.plan.m_slices:
+            a, b = self.plan.m_slices[i]
+            names.update({f"m{k}": f"M[{a + k}]" for k in range(b - a)})
         names.update({f"w{k}": f"w{i}_{k}" for k in range(16)})
         return names
 
@@ -125,7 +139,15 @@ class _Gen:
         if i in self.kernels:
             return self.kernel_lines(i, "derivative")
         a, b = self.plan.x_slices[i]
-        return ["".join(f"d{k}, " for k in range(a, b)) + f"= D{i}(t, xs{i}, {self.inputs_arg(i)}, P{i})"]
+        return ["".join(f"d{k}, " for k in range(a, b)) + f"= {self.derivative_call(i)}"]
+
+    def derivative_call(self, i: int) -> str:
+        """Block i's derivative method called, with its modes when it has them."""
+        modes = ""
+        if i in self.plan.m_slices:
+            a, b = self.plan.m_slices[i]
+            modes = f", M[{a}:{b}]"
+        return f"D{i}(t, xs{i}, {self.inputs_arg(i)}, P{i}{modes})"
 
     def sig(self, i: int, j: int) -> str:
         return f"s{self.plan.signal_index[(i, j)]}"
@@ -266,10 +288,12 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
         ns[f"O{i}"] = b.output
         ns[f"D{i}"] = b.derivative
         ns[f"U{i}"] = b.update
+        ns[f"MU{i}"] = b.modes
         ns[f"P{i}"] = (params or {}).get(i, a.info.params)
     Z = _initial_z(plan)
     H: list = [0.0] * len(held_index)
     ns["Z"], ns["H"] = Z, H
+    ns["M"], ns["any_ne"] = _initial_m(plan), _any_ne
     P = {i: ns[f"P{i}"] for i in range(len(atoms))}
     gen = _Gen(plan, held_index, block_kernels(plan, P) if fused else None)
     sig_of = plan.checked.signals
@@ -290,7 +314,7 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
         body.append("dx = empty_like(x)")
         for i in cont:
             a, b = plan.x_slices[i]
-            body.append(f"dx[{a}:{b}] = D{i}(t, xs{i}, {gen.inputs_arg(i)}, P{i})")
+            body.append(f"dx[{a}:{b}] = {gen.derivative_call(i)}")
         body.append("return dx")
     n_x = plan.n_x
     src = {"rhs": _function("rhs", "t, x", body, plan.x_slices, n_x)}
@@ -309,6 +333,16 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
             body.append(f"Z[{a}:{b}] = U{i}(t, Z[{a}:{b}], {gen.inputs_arg(i)}, P{i})")
     src["major_update"] = _function("major_update", "t, x", body, plan.x_slices, n_x)
 
+    modal = sorted(plan.m_slices)
+    if modal:  # modes: set after each accepted step from the blocks' modes(); True when one changed
+        need = gen.closure(gen.driver_atoms(modal), set())
+        body = gen.outputs(need, set()) + ["changed = False"]
+        for i in modal:
+            a, b = plan.m_slices[i]
+            body += [f"m = MU{i}(t, xs{i}, {gen.inputs_arg(i)}, P{i})",
+                     f"if any_ne(m, M[{a}:{b}]):", f"    M[{a}:{b}] = m", "    changed = True"]
+        src["mode_update"] = _function("mode_update", "t, x", body + ["return changed"], plan.x_slices, n_x)
+
     every = set(range(len(atoms)))
     fresh = {i for i in every if plan.kind(i) == "discrete"}
     src["init"] = _function("init", "t, x", gen.outputs(every, fresh) + [log_tuple], plan.x_slices, n_x)
@@ -318,10 +352,18 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
         exec(compile(code, f"<gflow plan: {name}>", "exec"), ns)
         fns[name] = ns[name]
     sys = CompiledSystem(plan, fns["rhs"], fns["signals"], fns["major_update"], fns["init"], Z, H,
-                         _initial_x(plan), log_names, src, {}, ns)
+                         _initial_x(plan), log_names, src, {}, ns, ns["M"], fns.get("mode_update"))
     sys._gen = gen  # type: ignore[attr-defined]
     sys._log_tuple = log_tuple  # type: ignore[attr-defined]
     return sys
+
+
+def _any_ne(new, old) -> bool:
+    """Whether new mode values (a tuple of floats or of arrays over a batch) differ from the held ones."""
+    for k, v in enumerate(new):
+        if np.any(v != old[k]):
+            return True
+    return False
 
 
 def _build_hit(sys: CompiledSystem, rates: frozenset) -> Callable:

@@ -32,6 +32,8 @@ class ExecutionPlan:
     rate_blocks: dict[tuple[float, float], list[int]]
     major: list[int]                         # blocks updated once per accepted step
     signal_index: dict[tuple[int, int], int] = field(default_factory=dict)
+    m_slices: dict[int, tuple[int, int]] = field(default_factory=dict)  # modes of continuous blocks
+    n_m: int = 0
 
     @property
     def atoms(self) -> list[BlockInfo]:
@@ -65,6 +67,9 @@ class ExecutionPlan:
             if i in self.z_slices:
                 a, b = self.z_slices[i]
                 extra.append(f"z[{a}:{b}]")
+            if i in self.m_slices:
+                a, b = self.m_slices[i]
+                extra.append(f"modes m[{a}:{b}] (set after each accepted step)")
             t = info.timing
             extra.append("continuous" if t is None else "each step" if t == MAJOR else f"every {t[0]:g} s")
             extra.append("feedthrough" if info.feedthrough else "no feedthrough")
@@ -118,6 +123,10 @@ def build_plan(checked: CheckedDiagram, sink: DiagnosticSink | None = None) -> E
                 rate_blocks.setdefault(info.timing, []).append(i)
     rates = sorted(rate_blocks, key=lambda r: (r[0], r[1]))
     plan = ExecutionPlan(checked, g, order, x_slices, z_slices, n_x, n_z, rates, rate_blocks, major)
+    for i, a in enumerate(atoms):
+        if a.info.n_modes:
+            plan.m_slices[i] = (plan.n_m, plan.n_m + a.info.n_modes)
+            plan.n_m += a.info.n_modes
     idx = 0
     for i, a in enumerate(atoms):
         for j in range(len(a.info.outputs)):

@@ -222,6 +222,7 @@ class Simulation:
         alive = None if batch is None else np.ones(batch, dtype=bool)
         rhs, signals = system.rhs, system.signals
         major_update = system.major_update if plan.major else None
+        mode_update = system.mode_update  # None without modes
         clock = _Clock(plan.rates, t0, tol)
         bps = collect_breakpoints(system, t0, tf)
         n_bps = len(bps)
@@ -270,6 +271,8 @@ class Simulation:
                                 major_update(t_cap, x)
                             major_update(t, x)
                             changed = True
+                        if mode_update is not None and mode_update(t, x):
+                            changed = True  # a switch held over the step ahead changed: a fresh k1
                         while started and bi < n_bps and bps[bi] <= t + tol:
                             bi += 1
                             changed = True
@@ -442,7 +445,8 @@ def evaluate_step_by_step(system: CompiledSystem, t: float, x):
         a, b = plan.x_slices[i]
         u = tuple(vals.get(d, np.nan) for d in atoms[i].drivers)
         try:
-            dx = info.block.derivative(t, x[a:b], u, info.params)
+            modes = (system.M[slice(*plan.m_slices[i])],) if i in plan.m_slices else ()
+            dx = info.block.derivative(t, x[a:b], u, info.params, *modes)
         except Exception as e:  # noqa: BLE001
             yield info.name, "derivative", e, u, x[a:b]
             return

@@ -136,6 +136,25 @@ def test_sampled_pid_batches_its_discrete_state(tmp_path):
         np.testing.assert_allclose(o.result["beam.y"], a.result["beam.y"], rtol=0, atol=1e-12)
 
 
+def test_clamping_pid_batches_its_modes(tmp_path):
+    """A PID limited to +-1 V on a setpoint it just reaches: each variant's clamp is its own mode,
+    decided after every step; batched equals alone, fixed-step to rounding, adaptive to tolerance."""
+    text = open(MAGLEV_PID).read().replace("kd: 0.022, n: 10000}", "kd: 0.022, n: 10000, lower: -1.0, upper: 1.0}")
+    text = text.replace("diagram: parts/", "diagram: " + os.path.join(os.path.dirname(MAGLEV_PID), "parts") + "/")
+    text = text.replace("final: 1.0", "final: 0.055")  # needs 0.98 V at rest: the transient meets the limit
+    p = tmp_path / "clamped.yaml"
+    p.write_text(text)
+    grid = [{"pid.kp": kp, "pid.ki": ki} for kp in (3.0, 9.0) for ki in (20.0, 149.36)]
+    for settings, atol in (({"solver": "rk4", "step": 1e-4, "stop": 0.3}, 1e-12), ({"stop": 0.3}, 2e-5)):
+        outs, alone, reports = batch_and_alone(str(p), ["pid.kp", "pid.ki"], grid, settings)
+        assert reports[0].batched, reports[0]
+        for o, a in zip(outs, alone):
+            assert a.result["pid.y"].max() == 1.0  # every variant sits at the limit for a while
+            np.testing.assert_allclose(o.result["beam.y"], a.result["beam.y"], rtol=0, atol=atol)
+        ys = [a.result["beam.y"] for a in alone]  # the variants differ (before the limit holds them)
+        assert min(np.max(np.abs(ys[i] - ys[j])) for i in range(4) for j in range(i)) > 1e-4
+
+
 def test_analytic_batch_with_own_initial_states(tmp_path):
     path = grow(tmp_path)
     variants = [{"k.k": k, "int.x0": x0} for k in (-1.0, -3.0) for x0 in (0.0, 2.0)]

@@ -509,7 +509,11 @@ def test_hardware_blocks_of_two_rates_talk_on_their_own_ticks(tmp_path):
     duties = [w[9] for w in writes]
     want = [int(math.floor(255 * min(10.0 * 0.03 * k / 12.0, 1.0) + 0.5)) for k in range(21)]
     assert duties[0] == 0 and all(d in want for d in duties) and duties == sorted(duties)
-    assert len(set(duties)) == len(duties) and 0.7 * ran / 3 <= len(duties) <= ran / 3 + 1
+    # the writes are those of the 30 ms hits among the ticks that ran (a skipped tick writes nothing;
+    # under load the tick after a write, which is the longest, is the one most often skipped)
+    ticks = np.round(rt.result.t[np.isfinite(rt.result.extra["t_actual"])] / 0.01).astype(int)
+    assert duties == [want[k // 3] for k in ticks if k % 3 == 0]
+    assert len(duties) >= 7  # of 21 hits; the equality above is the check, this that there is something to check
     assert sets[-1][9] == 0
 
 

@@ -265,13 +265,14 @@ def test_a_device_failure_ends_the_run_naming_the_tick(tmp_path, slow_block):
 
 
 def test_ctrl_c_stops_at_the_tick_with_the_outputs_safe(tmp_path, slow_block):
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN where pytest itself runs in the background
     dev = FakeDevice({5: lambda: os.kill(os.getpid(), signal.SIGINT)})
     rt = runner(paced(tmp_path, stop=1.0), [dev]).run()
     assert rt.ended == "interrupted" and rt.exit_status == 130
     assert f"interrupted at t = {dev.action_t:.6g} s" in rt.message
     assert rt.result.t[-1] == pytest.approx(dev.action_t) and rt.result.interrupted  # that tick is finished
     assert [c for c, _ in dev.calls[-2:]] == ["safe_stop", "close"]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) is before  # restored
 
 
 def test_sigterm_is_a_stop_too(tmp_path, slow_block):

@@ -454,8 +454,8 @@ class VirtualNano:
             self._loop()
         except BaseException as exc:
             self.error = exc
+            self.unplugged.set()  # before the port goes: whoever sees the link lost sees the unplug
             self._endpoint.close()
-            self.unplugged.set()
 
     def _loop(self) -> None:
         _reduce_timer_slack()
@@ -463,8 +463,8 @@ class VirtualNano:
         while not self._stop.is_set():
             now = self.clock()
             if self._unplug_at is not None and now >= self._unplug_at:
+                self.unplugged.set()  # before the port goes: whoever sees the link lost sees the unplug
                 ep.close()
-                self.unplugged.set()
                 return
             while self._tx and self._tx[0][0] <= now:
                 ep.write(self._tx.popleft()[1])

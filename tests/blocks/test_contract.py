@@ -385,19 +385,22 @@ KERNEL_VARIANTS: dict[str, list[dict]] = {
     "saturation": [{"lower": -np.inf, "upper": 0.5}],
     "polynomial": [{"coefficients": [2.0]}],
     "transfer_function": [{"num": [1.0, 0.0, 0.0, 2.0], "den": [2.0, 0.0, 3.0, 1.0]}],
+    "pid": [{"kp": 2.0, "ki": 3.0, "kd": 0.1, "n": 100.0, "lower": -1.0, "upper": 1.0},
+            {"kp": 2.0, "ki": 3.0, "lower": -1.0, "upper": 1.0, "anti_windup": "back_calculation", "kb": 1.5}],
 }
 KERNEL_TIMES = (0.0, 0.2, 0.37, 0.9, 2.5)
 
 
-def _kernel_function(kernel, what: str, n_in: int, n_x: int, n_out: int):
-    """The kernel's statements for `what` as a function (t, u, x) -> tuple, under the names it was written with."""
+def _kernel_function(kernel, what: str, n_in: int, n_x: int, n_out: int, n_m: int = 0):
+    """The kernel's statements for `what` as a function (t, u, x, m) -> tuple, under the names it was written with."""
     from gflow.kernel import HELPERS, rename
     names = {f"u{k}": f"u{k}" for k in range(n_in)} | {f"x{k}": f"x{k}" for k in range(n_x)}
+    names |= {f"m{k}": f"m[{k}]" for k in range(n_m)}
     names |= {f"y{k}": f"y{k}" for k in range(n_out)} | {f"dx{k}": f"dx{k}" for k in range(n_x)}
     names |= {f"w{k}": f"w{k}" for k in range(16)}
     result = [f"y{k}" for k in range(n_out)] if what == "output" else [f"dx{k}" for k in range(n_x)]
     body = [rename(line, names) for line in getattr(kernel, what)]  # unknown names raise here
-    src = ("def f(t, u, x):\n"
+    src = ("def f(t, u, x, m=()):\n"
            + "".join(f"    u{k} = u[{k}]\n" for k in range(n_in))
            + "".join(f"    x{k} = x[{k}]\n" for k in range(n_x))
            + "".join(f"    {line}\n" for line in body)
@@ -423,7 +426,7 @@ def test_kernel_computes_what_the_methods_do(tname, raw):
     assert info.timing is None or info.n_states == 0, f"{tname}: a kernel for a block with sampled/MAJOR state"
     n_in, n_x, n_out = len(info.inputs), info.n_states, len(info.outputs)
     out_f = _kernel_function(kernel, "output", n_in, n_x, n_out)
-    der_f = _kernel_function(kernel, "derivative", n_in, n_x, n_out) if n_x else None
+    der_f = _kernel_function(kernel, "derivative", n_in, n_x, n_out, info.n_modes) if n_x else None
     assert n_x == 0 or kernel.derivative, f"{tname}: a kernel with states needs derivative statements"
     rng = np.random.default_rng(11)
     # random points, then the edges: states and inputs exactly at the block's limits, pushed both ways
@@ -442,7 +445,13 @@ def test_kernel_computes_what_the_methods_do(tname, raw):
         assert all(isinstance(g, (float, int)) for g in got), f"{tname}: kernel output is not a float: {got}"
         np.testing.assert_allclose(np.asarray(got, float), np.asarray(want, float), rtol=1e-13, atol=1e-13,
                                    err_msg=f"{tname} {raw}: kernel output at t={t}, u={u}, x={xs}")
-        if n_x:
+        if n_x and info.n_modes:  # with the modes decided here, and with each flipped (a mode held over a step)
+            decided = [float(v) for v in blk.modes(t, x.copy(), u, p)]
+            for m in [decided] + [[1.0 - v if j == k else v for j, v in enumerate(decided)] for k in range(info.n_modes)]:
+                dwant = blk.derivative(t, x.copy(), u, p, np.array(m))
+                np.testing.assert_allclose(np.asarray(der_f(t, u, xs, m), float), np.asarray(dwant, float),
+                                           rtol=1e-13, atol=1e-13, err_msg=f"{tname} {raw}: kernel derivative, modes {m}")
+        elif n_x:
             dwant = blk.derivative(t, x.copy(), u, p)
             np.testing.assert_allclose(np.asarray(der_f(t, u, xs), float), np.asarray(dwant, float),
                                        rtol=1e-13, atol=1e-13, err_msg=f"{tname} {raw}: kernel derivative")
@@ -454,6 +463,28 @@ def test_kernel_computes_what_the_methods_do(tname, raw):
         got = out_f(0.5, u, xs)
         assert np.array_equal(np.isnan(np.asarray(want, float)), np.isnan(np.asarray(got, float))), \
             f"{tname}: a NaN input gives {want} from the methods but {got} from the kernel"
+
+
+def _modal_cases():
+    return [(t, raw) for t, raw in _kernel_cases() if instance(t, raw).n_modes]
+
+
+@pytest.mark.parametrize("tname,raw", _modal_cases())
+def test_modes_decided_at_a_point_give_the_instantaneous_law_there(tname, raw):
+    """A block with modes: its derivative with the modes its modes() decides at (t, x, u) is the one
+    it computes there without modes (the switch decided on the spot), at random points and at the edges."""
+    info = instance(tname, raw)
+    blk, p = info.block, info.params
+    rng = np.random.default_rng(5)
+    n_in, n_x = len(info.inputs), info.n_states
+    seen = set()
+    for k in range(200):
+        t, u, x = 0.3, tuple(3.0 * rng.standard_normal(n_in)), info.x0 + 2.0 * rng.standard_normal(n_x)
+        m = np.array(blk.modes(t, x.copy(), u, p), dtype=float)
+        assert m.shape == (info.n_modes,) and set(m.tolist()) <= {0.0, 1.0}
+        seen.add(tuple(m))
+        np.testing.assert_array_equal(blk.derivative(t, x.copy(), u, p, m), blk.derivative(t, x.copy(), u, p))
+    assert len(seen) == 2 ** info.n_modes, f"{tname}: random points reached only the modes {seen}"
 
 
 @pytest.mark.parametrize("tname", ["constant", "step", "gain", "sum", "saturation", "integrator",

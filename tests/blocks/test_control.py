@@ -113,8 +113,7 @@ def test_back_calculation_tracks_the_limit():
 
 def test_anti_windup_reduces_overshoot_in_a_saturating_loop():
     # PI on 1/(s + 1) with the output limited to 1.2 (1 is needed at rest): the output stays
-    # at the limit for a while, long enough for an unprotected integral to wind up. A fixed
-    # step: in continuous time clamping slides along the limit (see the pid doc).
+    # at the limit for a while, long enough for an unprotected integral to wind up.
     def overshoot(mode: str, extra: str = "") -> float:
         r = run(diagram(f"""
             r: {{type: step}}
@@ -129,6 +128,54 @@ def test_anti_windup_reduces_overshoot_in_a_saturating_loop():
     windup, clamped, tracked = overshoot("none"), overshoot("clamping"), overshoot("back_calculation", ", kb: 5")
     assert windup > 0.15
     assert 0 < clamped < 0.3 * windup and 0 < tracked < 0.3 * windup
+
+
+def _sliding_reference(kp, ki, kd, n, hi, r, stop, h):
+    """The paper's PID on the beam, output limited to +-hi, clamping decided at every evaluation:
+    a hand-written fixed-step RK4 (at a small step that is the sliding motion, to O(h))."""
+    def f(I, xf, z1, z2):
+        e = r - 337.5 * z1
+        v = I + kp * e + kd * n * (e - xf)
+        rate = ki * e
+        dI = 0.0 if (v > hi and rate > 0) or (v < -hi and rate < 0) else rate
+        return dI, n * (e - xf), z2, -5994.0 * z1 - 8.1 * z2 + (-hi if v < -hi else hi if v > hi else v)
+    s, ys, every = (0.0, 0.0, 0.0, 0.0), [0.0], round(1e-3 / h)
+    for k in range(round(stop / h)):
+        k1 = f(*s)
+        k2 = f(*[a + 0.5 * h * b for a, b in zip(s, k1)])
+        k3 = f(*[a + 0.5 * h * b for a, b in zip(s, k2)])
+        k4 = f(*[a + h * b for a, b in zip(s, k3)])
+        s = tuple(a + h / 6 * (b + 2 * c + 2 * d + e) for a, b, c, d, e in zip(s, k1, k2, k3, k4))
+        if (k + 1) % every == 0:
+            ys.append(337.5 * s[2])
+    return np.array(ys)
+
+
+def test_clamping_slides_along_a_limit_without_chatter():
+    """A setpoint the limited output cannot reach (0.1 mm needs 1.8 V; the limit is 1 V): the
+    unclipped output slides along the limit while the beam settles. The clamp is a mode held over
+    each step, so rk45 at tight tolerances takes about the steps of the unprotected loop (deciding
+    it at every stage took 30 times as many), and the response is the sliding one to O(step)."""
+    stop, hi = 0.5, 1.0
+    pid = f"{{type: pid, kp: {KP}, ki: {KI}, kd: {KD}, n: 1.0e4, lower: {-hi}, upper: {hi}, anti_windup: "
+    runs = {}
+    for mode in ("clamping", "none"):
+        d = diagram(f"""
+            r: {{type: step, final: 0.1}}
+            e: {{type: sum, signs: "+-"}}
+            c: {pid}{mode}}}
+            beam: {{type: transfer_function, num: {PLANT_NUM}, den: {PLANT_DEN}}}
+        """, "- r -> e.u1\n- beam -> e.u2\n- e -> c\n- c -> beam", stop=stop, solver="rk45",
+            rtol=1e-8, atol=1e-10, output_step=1e-3)
+        runs[mode] = run(d)
+    clamped = runs["clamping"]
+    assert clamped.stats.steps + clamped.stats.rejected < 1.5 * (runs["none"].stats.steps + runs["none"].stats.rejected)
+    assert clamped["c.y"].max() == hi and np.sum(clamped["c.y"] == hi) > 300  # it does sit at the limit
+    ref = _sliding_reference(KP, KI, KD, 1.0e4, hi, 0.1, stop, 1e-5)
+    # a clamp takes effect up to one step late: an error of the order of ki e h in the integral
+    err = np.max(np.abs(clamped["beam.y"] - ref))
+    assert err < 2e-3 * np.max(np.abs(ref))
+    assert np.max(np.abs(runs["none"]["beam.y"] - ref)) > 20 * err  # the reference tells windup apart
 
 
 def test_limits_clip_the_output_and_windup_derivative_is_zero_only_outward():
