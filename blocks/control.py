@@ -231,8 +231,12 @@ class PID(Block):
             der.append(f"dx1 = {lit(p.n)} * ({ed} - x1)")
         # the derivative may run without the output (when nothing in the loop reads it): self-contained
         need_v = p.mode == "back_calculation"
+        modes = ()
+        if p.mode == "clamping":  # as modes(): clamped when the output is beyond a limit and ki e pushes it on
+            modes = tuple(errors + [f"w3 = {v}", f"w4 = {lit(p.ki)} * {ei}",
+                                    f"nm0 = 1.0 if (w3 > {hi} and w4 > 0) or (w3 < {lo} and w4 < 0) else 0.0"])
         return Kernel(output=tuple((errors if u_fed(p) else []) + out),
-                      derivative=tuple(errors + ([f"w3 = {v}"] if need_v else []) + der))
+                      derivative=tuple(errors + ([f"w3 = {v}"] if need_v else []) + der), modes=modes)
 
     def update(self, t, x, u, p):
         v, rate, d, ed = self._sampled(x, u, p)

@@ -127,6 +127,7 @@ class _Gen:
         if i in self.plan.m_slices:
             a, b = self.plan.m_slices[i]
             names.update({f"m{k}": f"M[{a + k}]" for k in range(b - a)})
+            names.update({f"nm{k}": f"nm{a + k}" for k in range(b - a)})
         names.update({f"w{k}": f"w{i}_{k}" for k in range(16)})
         return names
 
@@ -339,6 +340,11 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
         body = gen.outputs(need, set()) + ["changed = False"]
         for i in modal:
             a, b = plan.m_slices[i]
+            if i in gen.kernels and gen.kernels[i].modes:  # floats: nm<k> compared one by one
+                body += gen.kernel_lines(i, "modes")
+                for k in range(a, b):
+                    body += [f"if nm{k} != M[{k}]:", f"    M[{k}] = nm{k}", "    changed = True"]
+                continue
             body += [f"m = MU{i}(t, xs{i}, {gen.inputs_arg(i)}, P{i})",
                      f"if any_ne(m, M[{a}:{b}]):", f"    M[{a}:{b}] = m", "    changed = True"]
         src["mode_update"] = _function("mode_update", "t, x", body + ["return changed"], plan.x_slices, n_x)

@@ -10,8 +10,9 @@ in the same function; the contract test checks every kernel against the block's 
 
 Names a kernel may use: `t` (time), `u0, u1, ...` (inputs), `x0, x1, ...` (its state),
 `y0, y1, ...` (its outputs, which `output` assigns), `dx0, dx1, ...` (its derivatives, which
-`derivative` assigns), `w0, w1, ...` (its temporaries), `m0, m1, ...` (its modes, read-only:
-see Block.n_modes), and the helpers of HELPERS.
+`derivative` assigns), `w0, w1, ...` (its temporaries), `m0, m1, ...` (its modes, held over
+the step: see Block.n_modes), `nm0, nm1, ...` (the modes from here on, which `modes` assigns),
+and the helpers of HELPERS.
 Parameter values enter as literals written by `lit`. The arithmetic is limited to what
 cannot raise on floats where numpy would return inf or nan: +, -, *, division by a non-zero
 literal, comparisons and conditional expressions (no `/` by a signal, no `**`, no `math.exp`).
@@ -27,7 +28,7 @@ from dataclasses import dataclass
 from numbers import Real
 
 HELPERS = {"sin": math.sin, "cos": math.cos, "INF": math.inf, "NAN": math.nan}
-NAME = re.compile(r"\b(dx|u|x|y|w|m)(\d+)\b")
+NAME = re.compile(r"\b(dx|nm|u|x|y|w|m)(\d+)\b")
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,7 @@ class Kernel:
 
     output: tuple[str, ...] = ()
     derivative: tuple[str, ...] = ()
+    modes: tuple[str, ...] = ()  # blocks with modes: nm0.. from u, x (as Block.modes)
 
 
 class NotScalar(Exception):

@@ -395,10 +395,11 @@ def _kernel_function(kernel, what: str, n_in: int, n_x: int, n_out: int, n_m: in
     """The kernel's statements for `what` as a function (t, u, x, m) -> tuple, under the names it was written with."""
     from gflow.kernel import HELPERS, rename
     names = {f"u{k}": f"u{k}" for k in range(n_in)} | {f"x{k}": f"x{k}" for k in range(n_x)}
-    names |= {f"m{k}": f"m[{k}]" for k in range(n_m)}
+    names |= {f"m{k}": f"m[{k}]" for k in range(n_m)} | {f"nm{k}": f"nm{k}" for k in range(n_m)}
     names |= {f"y{k}": f"y{k}" for k in range(n_out)} | {f"dx{k}": f"dx{k}" for k in range(n_x)}
     names |= {f"w{k}": f"w{k}" for k in range(16)}
-    result = [f"y{k}" for k in range(n_out)] if what == "output" else [f"dx{k}" for k in range(n_x)]
+    result = {"output": [f"y{k}" for k in range(n_out)], "derivative": [f"dx{k}" for k in range(n_x)],
+              "modes": [f"nm{k}" for k in range(n_m)]}[what]
     body = [rename(line, names) for line in getattr(kernel, what)]  # unknown names raise here
     src = ("def f(t, u, x, m=()):\n"
            + "".join(f"    u{k} = u[{k}]\n" for k in range(n_in))
@@ -447,6 +448,9 @@ def test_kernel_computes_what_the_methods_do(tname, raw):
                                    err_msg=f"{tname} {raw}: kernel output at t={t}, u={u}, x={xs}")
         if n_x and info.n_modes:  # with the modes decided here, and with each flipped (a mode held over a step)
             decided = [float(v) for v in blk.modes(t, x.copy(), u, p)]
+            if kernel.modes:
+                got = _kernel_function(kernel, "modes", n_in, n_x, n_out, info.n_modes)(t, u, xs)
+                assert list(got) == decided, f"{tname} {raw}: kernel modes {got}, methods {decided} at u={u}, x={xs}"
             for m in [decided] + [[1.0 - v if j == k else v for j, v in enumerate(decided)] for k in range(info.n_modes)]:
                 dwant = blk.derivative(t, x.copy(), u, p, np.array(m))
                 np.testing.assert_allclose(np.asarray(der_f(t, u, xs, m), float), np.asarray(dwant, float),
