@@ -305,7 +305,19 @@ class Backlash(Block):
 
 
 class CoulombFriction(Block):
-    """Coulomb and viscous friction: y = coulomb sign(u) + viscous u (a jump of 2 coulomb at u = 0)."""
+    """Coulomb and viscous friction: y = coulomb sign(u) + viscous u (a jump of 2 coulomb at u = 0).
+
+    As Simulink's block of the same name, by default. A body that sticks (the other forces on
+    it smaller than coulomb) then has its velocity sit at 0 while sign(u) flips between
+    -1 and +1 from one solver stage to the next: a variable-step solver shrinks its steps to
+    about 1e-7 s and the run crawls (a mass on a spring, stuck at t = 6.2 s: 477,044 steps and
+    1.1 million rejected for the next 0.3 s). `threshold` is the remedy Simscape's friction
+    blocks use: below that speed the friction is linear, coulomb u / threshold, so the sticking
+    is a smooth (if stiff) regime and the body creeps at about threshold (net force / coulomb).
+    Choose it far below the speeds of interest, e.g. 1e-4 of them; rk45 then steps at about
+    2.5 threshold / coulomb (the stiffness coulomb / threshold), rosenbrock23 at whatever the
+    accuracy needs.
+    """
 
     type_name = "coulomb_friction"
     inputs = (Port("u", doc="the relative velocity (any signal whose sign sets the friction's direction)"),)
@@ -313,8 +325,14 @@ class CoulombFriction(Block):
     params = (
         Param("coulomb", FLOAT, ge=0, doc="Coulomb (dry) friction level, in the output's units"),
         Param("viscous", FLOAT, default=0.0, doc="viscous friction coefficient: output units per input unit"),
+        Param("threshold", FLOAT, default=0.0, ge=0, doc="speed (input units) below which the Coulomb part "
+              "is linear, coulomb u / threshold; 0: the ideal jump (a sticking body makes solvers crawl)"),
     )
 
     def output(self, t, x, u, p):
         v = u[0]
-        return p.coulomb * np.sign(v) + p.viscous * v
+        if not np.any(p.threshold):  # the ideal jump (threshold may be one value per variant of a batch)
+            return p.coulomb * np.sign(v) + p.viscous * v
+        # linear below the threshold, sign(v) from it on (a variant with threshold 0: sign; NaN stays NaN)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return p.coulomb * np.where(np.abs(v) < p.threshold, v / p.threshold, np.sign(v)) + p.viscous * v

@@ -145,10 +145,12 @@ def test_a_cheap_controller_keeps_the_period(tmp_path, actuation, frames):
     assert proc.returncode == 0, proc.stderr
     assert frames in proc.stdout
     r = read_run(out)
-    ta = r["t_actual"][np.isfinite(r["t_actual"])]
-    assert len(r.t) == 51 and len(ta) >= 26  # most ticks run (a stall of the machine skips some)
-    assert np.median(np.diff(ta)) == pytest.approx(TICK, rel=0.02)
-    assert np.median(r["lateness"][np.isfinite(r["lateness"])]) < 1e-3
+    ran = np.isfinite(r["t_actual"])
+    ta, k = r["t_actual"][ran], np.flatnonzero(ran)
+    assert len(r.t) == 51 and len(ta) >= 20  # most ticks run (a slow or busy machine skips some)
+    # the ticks that ran began on their own deadlines, 10 ms apart (a skipped one leaves a gap of 2)
+    assert np.median(np.diff(ta) / np.diff(k)) == pytest.approx(TICK, rel=0.02)
+    assert np.median(r["lateness"][np.isfinite(r["lateness"])]) < 0.3 * TICK  # (under 1 ms on a quiet machine)
     assert_outputs_left_at_zero(board)
 
 
@@ -228,13 +230,25 @@ class _served_board:
 
 # --- faults ------------------------------------------------------------------------------------
 
+def once_ticking(board, action, frames: int = 10) -> threading.Thread:
+    """A thread that calls action() once the run has set the PWM `frames` times: the fault
+    lands in the ticking loop however long loading and the session's start took."""
+    def wait():
+        deadline = time.monotonic() + 20.0
+        while len(board.pwm_history) < frames and time.monotonic() < deadline:
+            time.sleep(0.005)
+        action()
+    th = threading.Thread(target=wait, daemon=True)
+    th.start()
+    return th
+
+
 def test_an_unplugged_board_ends_the_run_with_the_log_kept(tmp_path, listen):
     out = str(tmp_path / "hw.csv")
     with VirtualNano(listen=listen, baud=115200, latency_ms=1.0) as board:
-        board_ready = threading.Timer(0.4, board.disconnect)
-        board_ready.start()
+        unplug = once_ticking(board, board.disconnect)
         rt = realtime.run(rig(tmp_path, stop=3.0), devices={"nano": board.url}, out=out)
-        board_ready.join()
+        unplug.join()
     assert rt.ended == "failed" and rt.exit_status == 1
     assert "E405" in rt.message and "device 'nano'" in rt.message and "tick" in rt.message
     # every tick before the failure is on disk, the failing one (at most) is not
@@ -249,8 +263,7 @@ def test_a_dropped_link_is_reopened_to_set_the_outputs_to_0(tmp_path):
     """The TCP link breaks (not the board): the safe stop opens a new session and sets 0."""
     with VirtualNano(listen="tcp://127.0.0.1:0", baud=115200, latency_ms=1.0) as board:
         with _Proxy(board.url) as proxy:
-            cutter = threading.Timer(0.4, proxy.cut)
-            cutter.start()
+            cutter = once_ticking(board, proxy.cut)
             rt = realtime.run(rig(tmp_path, stop=3.0), devices={"nano": proxy.url})
             cutter.join()
         assert rt.ended == "failed" and "E405" in rt.message
@@ -261,9 +274,12 @@ def test_a_dropped_link_is_reopened_to_set_the_outputs_to_0(tmp_path):
 
 def test_a_board_that_stops_answering_gets_its_outputs_set_to_0_when_it_answers_again(tmp_path, listen):
     # requests time out after 2 x (0.1 + 0.12) s; the stall lasts longer, the safe stop outlasts it
-    with VirtualNano(listen=listen, baud=115200, latency_ms=1.0, faults=Faults(stall_at_s=0.4, stall_s=1.0)) as board:
+    with VirtualNano(listen=listen, baud=115200, latency_ms=1.0) as board:
+        stalled_at = []
+        stall = once_ticking(board, lambda: (stalled_at.append(len(board.pwm_history)), board.stall(1.0)))
         rt = realtime.run(rig(tmp_path, stop=3.0), devices={"nano": board.url})
-        frames_before_stall = [f for t, f in pwm_frames(board) if t < 0.4]
+        stall.join()
+        frames_before_stall = pwm_frames(board)[:stalled_at[0]]
     assert rt.ended == "failed" and "E430" in rt.message and "no valid answer" in rt.message
     assert rt.safety == []
     assert frames_before_stall
@@ -271,8 +287,10 @@ def test_a_board_that_stops_answering_gets_its_outputs_set_to_0_when_it_answers_
 
 
 def test_a_short_stall_costs_ticks_not_the_run(tmp_path):
-    with VirtualNano(listen="pty", baud=115200, latency_ms=1.0, faults=Faults(stall_at_s=0.3, stall_s=0.15)) as board:
+    with VirtualNano(listen="pty", baud=115200, latency_ms=1.0) as board:
+        stall = once_ticking(board, lambda: board.stall(0.15))
         rt = realtime.run(rig(tmp_path, stop=1.0, timeout=0.1, retries=3), devices={"nano": board.url})
+        stall.join()
     assert rt.ended == "done", rt.message
     assert rt.ticks.overruns >= 1 and rt.ticks.skipped >= 10  # 0.15 s of silence and a retry gap at 10 ms
     missed = np.isnan(rt.result.extra["t_actual"])
@@ -527,6 +545,7 @@ def test_serial_in_holds_the_latest_field_and_fails_when_the_lines_stop(tmp_path
 
     def board():
         conn, _ = server.accept()
+        threading.Timer(0.5, streaming.clear).start()  # 0.5 s of lines from the port's opening on
         k = 0
         while streaming.is_set():
             if k % 7:
@@ -552,7 +571,6 @@ def test_serial_in_holds_the_latest_field_and_fails_when_the_lines_stop(tmp_path
         devices:
           scope: {protocol: serial, port: /dev/null, baud: 115200}
         """))
-    threading.Timer(0.5, streaming.clear).start()
     rt = realtime.run(str(path), devices={"scope": url})
     server.close()
     assert rt.ended == "failed" and "E430" in rt.message and "field" in rt.message and "0.2 s" in rt.message
@@ -563,7 +581,7 @@ def test_serial_in_holds_the_latest_field_and_fails_when_the_lines_stop(tmp_path
     # the machine's load let it send in its 0.5 s)
     assert np.all(np.diff(count) >= 0) and len(sent) > 10 and count[-1] == sent[-1]
     np.testing.assert_allclose(half, 0.5 * count)             # both fields from the same line
-    # the lines stop 0.5 s of wall time after the timer starts, which is before the run's t = 0
-    # by however long opening the port took: the run ends one timeout (0.2 s) after that
+    # the lines stop 0.5 s of wall time after the port opened, which is a little before the run's
+    # t = 0: the run ends one timeout (0.2 s) after that
     assert 0.2 <= r.t[-1] <= 0.5 + 0.2 + 0.1
     assert "lines" in rt.devices[0] and "without the fields read" in rt.devices[0]

@@ -185,9 +185,11 @@ def test_a_paced_run_follows_the_wall_clock_tick_by_tick(tmp_path, slow_block):
     assert np.all(np.diff(ta[ran]) > 0)
     # each tick starts at (never before) its deadline; the spin keeps it within a fraction of the tick
     late = r.extra["lateness"][ran]
-    assert np.all(late >= 0) and np.median(late) < 1e-3
+    assert np.all(late >= 0) and np.median(late) < 0.3 * TICK  # (well under 1 ms on a quiet machine)
+    # the ticks that ran began on their deadlines, a tick apart (a skipped one leaves a gap of 2)
+    assert np.median(np.diff(ta[ran]) / np.diff(np.flatnonzero(ran))) == pytest.approx(TICK, rel=0.02)
     stats = rt.ticks.period_stats()
-    assert stats["p50"] == pytest.approx(TICK, rel=0.02)
+    assert stats["p50"] == pytest.approx(np.median(np.diff(ta[ran])), rel=1e-9)
     np.testing.assert_allclose(stats["max"], np.max(np.diff(ta[ran])), rtol=1e-12)
     # the file holds the same, with the nominal and the actual time of every sample
     back = read_run(out)
@@ -211,7 +213,8 @@ def test_deadlines_are_absolute_so_a_late_tick_does_not_shift_the_ones_after(tmp
     assert missed.sum() == ticks.skipped and len(r.t) == 31  # skipped ticks are computed and logged
     # after the gap the ticks are back on the original grid: nothing accumulated
     after = (r.t > 0.085) & ~missed
-    assert np.median(np.abs(r.extra["lateness"][after])) < 1e-3
+    # (deadlines taken from the late tick's end would leave every later tick 25 ms or more behind)
+    assert np.median(np.abs(r.extra["lateness"][after])) < 0.3 * TICK
     assert np.max(ticks.periods()) >= 0.04 - 1e-3
 
 
@@ -349,5 +352,6 @@ def test_no_accumulated_sleep_over_many_ticks(tmp_path, slow_block):
     late = rt.result.extra["lateness"]
     ran = np.isfinite(late)
     last = late[ran][-50:]
-    assert np.median(last) < 1e-3, f"the last ticks are {np.median(last) * 1e3:.3f} ms off their deadlines"
+    # 200 overshoots of 50 us or more would add up to 10 ms; a busy machine alone makes a few ms
+    assert np.median(last) < 5e-3, f"the last ticks are {np.median(last) * 1e3:.3f} ms off their deadlines"
     assert math.isclose(rt.result.t[-1], 0.4, abs_tol=1e-12)

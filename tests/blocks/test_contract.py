@@ -88,6 +88,7 @@ EXAMPLES: dict[str, dict] = {
 # branches of blocks whose behaviour depends on their parameters
 VARIANTS: dict[str, list[dict]] = {
     "integrator": [{"x0": 0.5, "lower": -1.0, "upper": 1.0}],
+    "coulomb_friction": [{"coulomb": 1.0, "viscous": 0.5, "threshold": 0.3}],
     "transfer_function": [{"num": [2.0, 1.0, 3.0], "den": [1.0, 0.5, 4.0]}, {"num": [3.0], "den": [2.0]}],
     "zpk": [{"zeros": [-1.0, "-2+3j", "-2-3j"], "poles": [-4.0, "-1+1j", "-1-1j"], "gain": 2.0}],
     "state_space": [{"a": [[-1.0]], "b": [[2.0]], "c": [[0.5]], "d": [[0.25]], "x0": [1.0]}],

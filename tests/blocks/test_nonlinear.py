@@ -268,11 +268,35 @@ def test_coulomb_friction():
     b = make("coulomb_friction", coulomb=0.5, viscous=2)
     np.testing.assert_array_equal(out(b, 0.0, U), 0.5 * np.sign(U) + 2 * U)
     assert problems("coulomb_friction", coulomb=-1)[0][0] == "coulomb"
+    lin = make("coulomb_friction", coulomb=0.5, viscous=2, threshold=0.4)
+    np.testing.assert_allclose(out(lin, 0.0, U), 0.5 * np.where(np.abs(U) < 0.4, U / 0.4, np.sign(U)) + 2 * U,
+                               rtol=1e-15)
+    assert np.isnan(out(lin, 0.0, np.nan)) and problems("coulomb_friction", coulomb=1, threshold=-1)[0][0] == "threshold"
+
+
+@pytest.mark.parametrize("solver", ["rk45", "rosenbrock23"])
+def test_a_mass_on_a_spring_with_dry_friction_sticks_where_the_analytic_solution_does(solver):
+    """x'' = -x - 0.3 sign(x'), from x = 1 at rest: two half-cycles about the shifted equilibria
+    +-0.3 (amplitudes 0.7, then 0.1) end at x = -0.2, where the spring's 0.2 cannot beat the
+    friction's 0.3: stuck from t = 2 pi on. With a threshold the run goes through the sticking in
+    a few thousand steps; the body creeps at about threshold 0.2 / 0.3 (here 7e-5 per second)."""
+    r = run(diagram("""
+        f:    {type: coulomb_friction, coulomb: 0.3, threshold: 1.0e-4}
+        acc:  {type: sum, signs: "--"}
+        vel:  {type: integrator}
+        pos:  {type: integrator, x0: 1.0}
+    """, "- acc -> vel\n- vel -> pos\n- pos -> acc.u1\n- vel -> f\n- f -> acc.u2", stop=10.0,
+        solver=solver, rtol=1e-6, atol=1e-9, output_step=0.01))
+    t = r.t
+    want = np.where(t < np.pi, 0.3 + 0.7 * np.cos(t), np.where(t < 2 * np.pi, -0.3 - 0.1 * np.cos(t - np.pi), -0.2))
+    np.testing.assert_allclose(r["pos.y"], want, rtol=0, atol=2e-3)
+    stuck = t > 2 * np.pi + 0.5
+    assert np.all(np.abs(r["vel.y"][stuck]) < 1e-4) and r.stats.steps < 20000
 
 
 @pytest.mark.parametrize("type_name, raw", [
     ("saturation", {"lower": -1, "upper": 1}), ("dead_zone", {"lower": -0.5, "upper": 0.5}),
-    ("quantizer", {"interval": 0.3}), ("coulomb_friction", {"coulomb": 1, "viscous": 0.5}),
+    ("quantizer", {"interval": 0.3}), ("coulomb_friction", {"coulomb": 1, "viscous": 0.5}), ("coulomb_friction", {"coulomb": 1, "threshold": 0.5}),
     ("lookup_1d", {"x": [-1, 0, 2], "y": [0, 1, -1], "method": "pchip", "extrapolate": True}),
     ("lookup_1d", {"x": [-1, 0, 2], "y": [0, 1, -1], "method": "nearest"}),
     ("lookup_1d", {"x": [-1, 0, 2], "y": [0, 1, -1], "extrapolate": True}),
