@@ -27,6 +27,11 @@ from .solvers import MIN_FACTOR, dense_output, error_norm, step_factor, stepper
 MAX_MIN_STEP_TIMES = 20  # how many times of steps forced at min_step the summary lists
 
 
+# the summary warns of a switch met again and again (chatter) after this many tiny or rejected steps
+CHATTER = 1000
+TINY_STEP = 1e-6  # of the run's span: a tiny step
+
+
 @dataclass
 class RunStats:
     solver: str = ""
@@ -40,6 +45,9 @@ class RunStats:
     sample_hits: int = 0
     wall_s: float = 0.0
     failed_variants: dict = field(default_factory=dict)  # a batch: variant (column) -> time it went NaN/Inf
+    last_rejected_t: float = math.nan  # where the latest rejected step began
+    tiny_steps: int = 0                 # accepted steps shorter than TINY_STEP of the run (adaptive solvers)
+    chatter_t: float = math.nan         # where the CHATTER-th of them ended
 
     def summary(self) -> str:
         steps = (f"step {self.min_step_used:.3g}..{self.max_step_used:.3g} s" if self.steps else "no step taken")
@@ -51,6 +59,14 @@ class RunStats:
             more = "" if len(self.forced_times) <= 5 else ", ..."
             s += (f"\n  warning: {self.forced_at_min_step} steps accepted at min_step with the error above "
                   f"tolerance (at t = {times}{more} s): loosen rtol/atol or lower min_step")
+        why = ("the solution keeps meeting a switch, one it slides along or sticks on (dry friction, a clamp, "
+               "a sign or comparison in a loop); see the block's doc, or docs/format.md (Semantics, switches)")
+        if self.tiny_steps >= CHATTER:
+            s += (f"\n  warning: {self.tiny_steps} steps shorter than {TINY_STEP:g} of the run's span (the "
+                  f"{CHATTER}th at t = {self.chatter_t:.6g} s): {why}")
+        elif self.rejected > max(self.steps, CHATTER):
+            s += (f"\n  warning: more steps rejected than accepted (the last at t = {self.last_rejected_t:.6g} s): "
+                  f"{why}")
         return s
 
 
@@ -232,6 +248,7 @@ class Simulation:
         float_step = system.float_step(tab, s.rtol, s.atol) if batch is None else None
         evals = tab.evals_per_step(x.shape[0])  # derivative evaluations a step adds
         bi = 0
+        tiny = TINY_STEP * (tf - t0) if tab.adaptive else 0.0  # a step this short is counted (chatter)
         out_dt = s.output_step
         n_grid = int(math.floor((tf - t0) / out_dt * (1 + 1e-12) + 1e-9))
         grid_end_extra = (t0 + n_grid * out_dt) < tf - tol
@@ -335,6 +352,7 @@ class Simulation:
                             if h_try > s.min_step * (1 + 1e-9):
                                 # NaN/Inf in a trial step: shrink as much as allowed and retry
                                 stats.rejected += 1
+                                stats.last_rejected_t = t
                                 factor = step_factor(err, tab.err_order) if math.isfinite(err) else MIN_FACTOR
                                 h = max(h_try * factor, s.min_step)
                                 continue
@@ -365,6 +383,10 @@ class Simulation:
                             times.append(to)
                             ko += 1
                     stats.steps += 1
+                    if h_try < tiny:
+                        stats.tiny_steps += 1
+                        if stats.tiny_steps == CHATTER:
+                            stats.chatter_t = t_new
                     if h_try < stats.min_step_used:
                         stats.min_step_used = h_try
                     if h_try > stats.max_step_used:

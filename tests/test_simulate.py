@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import textwrap
 
 import numpy as np
@@ -532,3 +533,34 @@ def test_ctrl_c_keeps_what_was_logged(tmp_path, ctrl_c_after_half_a_second):
     assert r.t.tolist() == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
     np.testing.assert_allclose(r["i.y"], 6.0 * r.t, atol=1e-12)
     assert len(r["g.y"]) == len(r.t)
+
+
+SLIDE = """\
+gflow: 1
+name: slide
+simulation: {{stop: {stop}, solver: rk45, rtol: 1.0e-6, atol: 1.0e-9}}
+blocks:
+  s: {{type: sign}}
+  g: {{type: gain, k: -1.0}}
+  x: {{type: integrator, x0: 0.1}}
+wires: [x -> s, s -> g, g -> x]
+"""
+
+
+def test_a_solution_sliding_on_a_switch_is_finished_and_the_summary_says_where_it_began(tmp_path):
+    """x' = -sign(x) from 0.1: x reaches 0 at t = 0.1 and stays there, sign(x) flipping at every
+    stage; rk45 shrinks its steps to about 1e-8 s. The run ends, right, and its summary warns."""
+    r = model(tmp_path, SLIDE.format(stop=0.1002)).run()
+    t = r.t
+    np.testing.assert_allclose(r["x.y"], np.maximum(0.1 - t, 0.0), rtol=0, atol=1e-6)
+    st = r.stats
+    assert st.tiny_steps >= 1000 and 0.1 <= st.chatter_t < 0.1002
+    assert f"steps shorter than 1e-06 of the run's span (the 1000th at t = {st.chatter_t:.6g} s)" in st.summary()
+    assert "switch" in st.summary()
+
+
+def test_an_ordinary_run_has_no_chatter_warning(tmp_path):
+    r = model(tmp_path, SLIDE.format(stop=0.09)).run()
+    assert r.stats.tiny_steps == 0 and "warning" not in r.stats.summary()
+    m = gflow.load(os.path.join(os.path.dirname(__file__), "..", "diagrams", "maglev_pid.yaml"))
+    assert "warning" not in m.run().stats.summary()
