@@ -411,7 +411,7 @@ def _agree(got, want, k: int) -> bool:
     return g.shape == w.shape and bool(np.allclose(g, w, rtol=AGREE_RTOL, atol=AGREE_ATOL, equal_nan=True))
 
 
-def _column(res: Result, k: int, ndims: list[int]) -> Result:
+def variant_result(res: Result, k: int, ndims: list[int]) -> Result:
     """Variant k's own traces from a batch's result (signals equal for all stay as logged)."""
     data = {}
     for (name, v), nd in zip(res.data.items(), ndims):
@@ -440,7 +440,7 @@ def run_group(checked: CheckedDiagram, group: list[Prepared], settings: SimSetti
                 raise KeyboardInterrupt
             if res.error is None:
                 failed = res.stats.failed_variants
-                outcomes = [Outcome(pv.index, _column(res, k, ndims), batched=True)
+                outcomes = [Outcome(pv.index, variant_result(res, k, ndims), batched=True)
                             for k, pv in enumerate(group) if k not in failed]
                 for o in outcomes:
                     emit(o)

@@ -254,7 +254,7 @@ class _Evaluator:
         batch that fails its check, or stops, runs its candidates one by one (and so do later
         rounds: self.batch_why says why). A candidate whose column diverges scores infinity.
         """
-        from .batch import _column, check_batch, make_batch, prepare_variant
+        from .batch import check_batch, make_batch, prepare_variant, variant_result
         from .errors import GflowError
         from .simulate import simulate
         if len(candidates) < 2 or self.batch_why:
@@ -298,7 +298,7 @@ class _Evaluator:
                     out[pv.index] = Evaluation(dict(g), math.inf, math.inf, failure=(
                         f"NaN or Inf at t = {res.stats.failed_variants[k]:g} s"))
                 else:
-                    out[pv.index] = self.score(g, _column(res, k, ndims), settings)
+                    out[pv.index] = self.score(g, variant_result(res, k, ndims), settings)
         return out
 
     def score(self, gains: dict, res, settings) -> Evaluation:
