@@ -540,6 +540,7 @@ def test_serial_in_holds_the_latest_field_and_fails_when_the_lines_stop(tmp_path
     url = f"socket://127.0.0.1:{server.getsockname()[1]}"
     streaming = threading.Event()
     streaming.set()
+    finished = threading.Event()
 
     sent = []  # the numbered lines the board sent
 
@@ -555,7 +556,7 @@ def test_serial_in_holds_the_latest_field_and_fails_when_the_lines_stop(tmp_path
                 conn.sendall(b"garbage line\n")
             k += 1
             time.sleep(0.004)
-        time.sleep(1.0)
+        finished.wait(20.0)  # the line stays open, silent, until the run has ended (a timeout, not a lost link)
         conn.close()
 
     threading.Thread(target=board, daemon=True).start()
@@ -571,7 +572,10 @@ def test_serial_in_holds_the_latest_field_and_fails_when_the_lines_stop(tmp_path
         devices:
           scope: {protocol: serial, port: /dev/null, baud: 115200}
         """))
-    rt = realtime.run(str(path), devices={"scope": url})
+    try:
+        rt = realtime.run(str(path), devices={"scope": url})
+    finally:
+        finished.set()
     server.close()
     assert rt.ended == "failed" and "E430" in rt.message and "field" in rt.message and "0.2 s" in rt.message
     r = rt.result
