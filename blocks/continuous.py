@@ -178,6 +178,9 @@ class Integrator(Block):
     direct_feedthrough = False
     linear = True  # without limits; linearize ignores them
 
+    def switches(self, p):
+        return p.lower is not None or p.upper is not None  # the derivative stops at a limit
+
     def validate(self, p):
         lo = -np.inf if p.lower is None else p.lower
         hi = np.inf if p.upper is None else p.upper

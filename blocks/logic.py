@@ -42,6 +42,9 @@ class Relational(Block):
 
     ONE_INPUT = (Port("u1", doc="the signal compared with value"),)
 
+    def switches(self, p):
+        return True  # 0 or 1
+
     def input_ports(self, p):
         return self.ONE_INPUT if p.value is not None else self.inputs
 
@@ -71,6 +74,9 @@ class Logic(Block):
         Param("function", STR, default="and", choices=FUNCTIONS, doc="the operator"),
         Param("n", INT, default=2, ge=1, doc="number of inputs (not: 1)"),
     )
+
+    def switches(self, p):
+        return True
 
     def validate(self, p):
         if p.function == "not" and p.n != 1:
@@ -127,6 +133,9 @@ class Switch(Block):
         Param("criterion", STR, default=">=", choices=CRITERIA, doc="when u_true is passed"),
         Param("threshold", OPT_FLOAT, default=0.0, doc="what the control is compared with (>= and >)"),
     )
+
+    def switches(self, p):
+        return True  # the output jumps from one input to the other
 
     def validate(self, p):
         if p.criterion != "!=0" and p.threshold is None:

@@ -156,6 +156,9 @@ class Sign(Block):
     inputs = (Port("u", doc="the signal whose sign is taken"),)
     outputs = (Port("y", doc="-1, 0 or +1 (no unit)"),)
 
+    def switches(self, p):
+        return True
+
     def output(self, t, x, u, p):
         return np.sign(u[0])
 

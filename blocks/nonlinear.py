@@ -129,6 +129,9 @@ class Quantizer(Block):
     outputs = (Port("y", doc="u rounded to the nearest multiple of interval"),)
     params = (Param("interval", FLOAT, gt=0, doc="quantization step (in the signal's units)"),)
 
+    def switches(self, p):
+        return True  # a staircase
+
     def output(self, t, x, u, p):
         return p.interval * _round_half_away(u[0] / p.interval)
 
@@ -184,6 +187,9 @@ class Lookup1D(Block):
         Param("method", STR, default="linear", choices=("linear", "pchip", "nearest"), doc="interpolation between the points"),
         Param("extrapolate", BOOL, default=False, doc="false: hold the end values outside the table; true: extend along the end tangent"),
     )
+
+    def switches(self, p):
+        return p.method == "nearest"
 
     def validate(self, p):
         if len(p.x) != len(p.y):
@@ -328,6 +334,9 @@ class CoulombFriction(Block):
         Param("threshold", FLOAT, default=0.0, ge=0, doc="speed (input units) below which the Coulomb part "
               "is linear, coulomb u / threshold; 0: the ideal jump (a sticking body makes solvers crawl)"),
     )
+
+    def switches(self, p):
+        return bool(np.any(p.coulomb != 0.0) and np.any(p.threshold == 0.0))  # the ideal jump at u = 0
 
     def output(self, t, x, u, p):
         v = u[0]

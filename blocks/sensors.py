@@ -177,6 +177,9 @@ class HallSensor(Block):
               doc="counts per vref: 2**bits (none, default) or 2**bits - 1 (bits only)"),
     )
 
+    def switches(self, p):
+        return p.bits is not None or p.resolution is not None  # the ADC's staircase
+
     def validate(self, p):
         yield from table_problems(p, "displacement")
         if p.resolution is not None and p.bits is not None:

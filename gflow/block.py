@@ -275,6 +275,11 @@ class Block:
     def breakpoints(self, p: Params, stop: float) -> Iterable[float]:
         return ()
 
+    def switches(self, p: Params) -> bool:
+        """Whether the output (or the derivative) jumps with the inputs or the state where the solver
+        meets it inside its steps (a sign, a comparison): the blocks a chatter warning names."""
+        return False
+
     def time_delay(self, p: Params):
         """The time by which the output repeats the input (a transport delay), or None; the
         engine lands steps on the diagram's discontinuities that many seconds later too."""

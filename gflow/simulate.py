@@ -47,6 +47,7 @@ class RunStats:
     failed_variants: dict = field(default_factory=dict)  # a batch: variant (column) -> time it went NaN/Inf
     last_rejected_t: float = math.nan  # where the latest rejected step began
     tiny_steps: int = 0                 # accepted steps shorter than TINY_STEP of the run (adaptive solvers)
+    switching: list = field(default_factory=list)  # 'name (type)' of the blocks that switch (Block.switches)
     chatter_t: float = math.nan         # where the CHATTER-th of them ended
 
     def summary(self) -> str:
@@ -59,8 +60,12 @@ class RunStats:
             more = "" if len(self.forced_times) <= 5 else ", ..."
             s += (f"\n  warning: {self.forced_at_min_step} steps accepted at min_step with the error above "
                   f"tolerance (at t = {times}{more} s): loosen rtol/atol or lower min_step")
-        why = ("the solution keeps meeting a switch, one it slides along or sticks on (dry friction, a clamp, "
-               "a sign or comparison in a loop); see the block's doc, or docs/format.md (Semantics, switches)")
+        where = ""
+        if self.switching:
+            more = ", ..." if len(self.switching) > 5 else ""
+            where = f" (blocks that switch: {', '.join(self.switching[:5])}{more})"
+        why = (f"the solution keeps meeting a switch{where}, one it slides along or sticks on (dry friction, "
+               "a clamp, a sign or comparison in a loop); see the block's doc, or docs/format.md (Semantics, switches)")
         if self.tiny_steps >= CHATTER:
             s += (f"\n  warning: {self.tiny_steps} steps shorter than {TINY_STEP:g} of the run's span (the "
                   f"{CHATTER}th at t = {self.chatter_t:.6g} s): {why}")
@@ -193,6 +198,8 @@ class Simulation:
         self.system = system
         self.settings = settings.resolved()
         self.stats = RunStats(solver=self.settings.tableau.name)
+        self.stats.switching = [f"{a.info.name} ({a.info.block.type_name})" for a in system.plan.checked.atoms
+                                if a.info.block.switches(a.info.params)]
         self.times: list[float] = []
         self.rows: list[tuple] = []
         self.tol = _time_tol(self.settings.stop - self.settings.start)

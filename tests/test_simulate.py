@@ -556,7 +556,7 @@ def test_a_solution_sliding_on_a_switch_is_finished_and_the_summary_says_where_i
     st = r.stats
     assert st.tiny_steps >= 1000 and 0.1 <= st.chatter_t < 0.1002
     assert f"steps shorter than 1e-06 of the run's span (the 1000th at t = {st.chatter_t:.6g} s)" in st.summary()
-    assert "switch" in st.summary()
+    assert "blocks that switch: s (sign))" in st.summary()  # the diagram's blocks whose output jumps
 
 
 def test_an_ordinary_run_has_no_chatter_warning(tmp_path):

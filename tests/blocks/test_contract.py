@@ -498,3 +498,10 @@ def test_the_hot_blocks_have_kernels(tname):
     """The blocks of the usual loops are fused in single runs (the speed of `gflow run` depends on it)."""
     info = instance(tname, example(tname))
     assert info.block.kernel(info.params) is not None
+
+
+@pytest.mark.parametrize("tname,raw", variants(RUNNABLE))
+def test_switches_is_a_plain_answer(tname, raw):
+    """Block.switches (the blocks a chatter warning names) answers True or False."""
+    info = instance(tname, raw)
+    assert isinstance(info.block.switches(info.params), bool)
