@@ -585,7 +585,7 @@ def _nonfinite(system: CompiledSystem, tab, t: float, x, h: float, K, t_cap: flo
 
 
 _PLAN_FILE = "<gflow plan: "
-_CALL_RE = re.compile(r"\b([ODU])(\d+)\(|# K(\d+) (output|derivative)$")
+_CALL_RE = re.compile(r"\b(MU|[ODU])(\d+)\(|# K(\d+) (output|derivative|modes)$")
 
 
 def _diagnose_exception(system: CompiledSystem, t: float, x, exc: Exception) -> GflowError | None:
@@ -606,7 +606,7 @@ def _diagnose_exception(system: CompiledSystem, t: float, x, exc: Exception) -> 
         line = lines[frame_tb.tb_lineno - 1] if 0 < frame_tb.tb_lineno <= len(lines) else ""
         m = _CALL_RE.search(line)
         if m and m.group(1):
-            return _block_error(system, int(m.group(2)), {"O": "output", "D": "derivative", "U": "update"}[m.group(1)],
+            return _block_error(system, int(m.group(2)), {"O": "output", "D": "derivative", "U": "update", "MU": "modes"}[m.group(1)],
                                 frame_tb.tb_frame.f_locals, exc)
         if m:  # a block's kernel, pasted into the generated code
             return _block_error(system, int(m.group(3)), m.group(4), frame_tb.tb_frame.f_locals, exc)

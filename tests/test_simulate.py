@@ -517,6 +517,34 @@ def test_a_kernel_that_raises_is_named_like_a_method(tmp_path, monkeypatch):
     assert "output raised ZeroDivisionError" in str(e)
 
 
+@pytest.mark.parametrize("fused", [True, False])
+def test_a_blocks_modes_that_raise_are_named_too(tmp_path, monkeypatch, fused):
+    """The mode update (a PID's clamp) is generated code too: a failure there names the block."""
+    import blocks.control
+    from gflow.kernel import Kernel
+    if fused:
+        real = blocks.control.PID.kernel
+        monkeypatch.setattr(blocks.control.PID, "kernel", lambda self, p: Kernel(
+            output=real(self, p).output, derivative=real(self, p).derivative, modes=("nm0 = u0 / 0.0",)))
+    else:
+        def failing(self, t, x, u, p):
+            raise ValueError("no mode")
+        monkeypatch.setattr(blocks.control.PID, "modes", failing)
+        monkeypatch.setattr(blocks.control.PID, "kernel", lambda self, p: None)
+    r = model(tmp_path, """\
+        gflow: 1
+        simulation: {stop: 1.0, solver: rk45}
+        blocks:
+          c: {type: constant, value: 2.0}
+          pid: {type: pid, kp: 1.0, ki: 1.0, upper: 1.0}
+        wires:
+          - c -> pid
+        """).run()
+    e = r.error
+    assert isinstance(e, BlockRuntimeError) and e.block == "pid" and e.u == (2.0,) and e.t == 0.0
+    assert ("modes raised ZeroDivisionError" if fused else "modes raised ValueError: no mode") in str(e)
+
+
 def test_ctrl_c_keeps_what_was_logged(tmp_path, ctrl_c_after_half_a_second):
     r = model(tmp_path, """\
         gflow: 1
