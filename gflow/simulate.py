@@ -29,6 +29,7 @@ MAX_MIN_STEP_TIMES = 20  # how many times of steps forced at min_step the summar
 
 # the summary warns of a switch met again and again (chatter) after this many tiny or rejected steps
 CHATTER = 1000
+CHATTER_SHARE = 0.1  # ... and at least this share of the steps (not the few after each of many sample hits)
 TINY_STEP = 1e-6  # of the run's span: a tiny step
 
 
@@ -66,7 +67,7 @@ class RunStats:
             where = f" (blocks that switch: {', '.join(self.switching[:5])}{more})"
         why = (f"the solution keeps meeting a switch{where}, one it slides along or sticks on (dry friction, "
                "a clamp, a sign or comparison in a loop); see the block's doc, or docs/format.md (Semantics, switches)")
-        if self.tiny_steps >= CHATTER:
+        if self.tiny_steps >= max(CHATTER, CHATTER_SHARE * self.steps):
             s += (f"\n  warning: {self.tiny_steps} steps shorter than {TINY_STEP:g} of the run's span (the "
                   f"{CHATTER}th at t = {self.chatter_t:.6g} s): {why}")
         elif self.rejected > max(self.steps, CHATTER):
@@ -176,6 +177,20 @@ def _initial_step(rhs, t0, x, f0, tab, s: SimSettings, stats: RunStats) -> float
 _EVENTS = object()  # Simulation command: process the events at the current time
 
 
+def switching_blocks(plan) -> list[str]:
+    """'name (type)' of the blocks that may switch inside a solver step: Block.switches, and fed
+    by a signal that changes inside steps (a switch fed only by sampled blocks waits for a hit)."""
+    atoms = plan.checked.atoms
+    held: set[int] = set()  # outputs constant over every step: sampled or MAJOR, or fed by held ones only
+    for i in plan.order:
+        info, drivers = atoms[i].info, atoms[i].drivers
+        if plan.kind(i) != "continuous" or (drivers and i not in plan.x_slices
+                                             and all(d is not None and d[0] in held for d in drivers)):
+            held.add(i)
+    return [f"{a.info.name} ({a.info.block.type_name})" for i, a in enumerate(atoms)
+            if i not in held and a.info.block.switches(a.info.params)]
+
+
 class Simulation:
     """The hybrid loop as a stepper: one loop, run to the stop time by simulate() and tick by tick by the real-time runner.
 
@@ -198,8 +213,7 @@ class Simulation:
         self.system = system
         self.settings = settings.resolved()
         self.stats = RunStats(solver=self.settings.tableau.name)
-        self.stats.switching = [f"{a.info.name} ({a.info.block.type_name})" for a in system.plan.checked.atoms
-                                if a.info.block.switches(a.info.params)]
+        self.stats.switching = switching_blocks(system.plan)
         self.times: list[float] = []
         self.rows: list[tuple] = []
         self.tol = _time_tol(self.settings.stop - self.settings.start)

@@ -592,3 +592,14 @@ def test_an_ordinary_run_has_no_chatter_warning(tmp_path):
     assert r.stats.tiny_steps == 0 and "warning" not in r.stats.summary()
     m = gflow.load(os.path.join(os.path.dirname(__file__), "..", "diagrams", "maglev_pid.yaml"))
     assert "warning" not in m.run().stats.summary()
+
+
+def test_a_switch_fed_only_by_sampled_signals_is_not_named(tmp_path):
+    """A sign behind a zero-order hold jumps at sample hits only, where steps end anyway."""
+    from gflow.simulate import switching_blocks
+    text = SLIDE.format(stop=0.2)
+    sampled = text.replace("wires: [x -> s, s -> g, g -> x]",
+                           "  h: {type: zero_order_hold, sample_time: 0.01}\nwires: [x -> h, h -> s, s -> g, g -> x]")
+    assert "zero_order_hold" in sampled
+    assert switching_blocks(model(tmp_path, text).system.plan) == ["s (sign)"]
+    assert switching_blocks(model(tmp_path, sampled).system.plan) == []
