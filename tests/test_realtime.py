@@ -155,6 +155,18 @@ def test_ticks_between_the_events_of_a_continuous_diagram_only_end_steps_there()
     assert 0 < gap < 1e-5  # rtol 1e-6 on values of about 0.7 mm
 
 
+def test_a_clamped_pid_ticked_keeps_its_clamp_across_ticks():
+    """The PID limited to +-1 V (its clamp a mode, set after every accepted step): ticked every 5 ms,
+    the same sliding solution as in one run, to the mode's one-step lag."""
+    m = gflow.load(os.path.join(DIAGRAMS, "maglev_pid.yaml"), settings={"stop": 0.3, "solver": "rk45"},
+                   set={"pid.lower": -1.0, "pid.upper": 1.0})
+    whole = simulate(m.system, m.settings)
+    ticked = ticked_run(m, 0.005)
+    np.testing.assert_array_equal(whole.t, ticked.t)
+    assert whole["pid.y"].max() == 1.0 and np.sum(whole["pid.y"] == 1.0) > 50  # at the limit for a while
+    assert np.max(np.abs(whole["beam.y"] - ticked["beam.y"])) < 1e-3 * np.max(np.abs(whole["beam.y"]))
+
+
 def test_a_failed_step_ends_the_stepper_with_the_blocks_error(tmp_path, slow_block):
     m = gflow.load(paced(tmp_path, fail_at=0.05))
     sim = Simulation(m.system, m.settings)
