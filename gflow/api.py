@@ -71,11 +71,13 @@ class Model:
     def settings(self) -> SimSettings:
         return self.checked.settings
 
-    def run(self, **overrides) -> Result:
+    def run(self, progress=None, **overrides) -> Result:
+        """Simulate; overrides as in the diagram's `simulation:` section; progress(t, stats) hears
+        where a long run is (every 2,048 accepted steps)."""
         s = self.settings
         if overrides:
             s = replace_settings(s, **overrides)  # checked as the file's settings are: DiagramError
-        result = simulate(self.system, s)
+        result = simulate(self.system, s, progress=progress)
         result.units = {k: u for k, u in self.checked.units.items() if k in result.data}
         return result
 

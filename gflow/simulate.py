@@ -29,6 +29,7 @@ MAX_MIN_STEP_TIMES = 20  # how many times of steps forced at min_step the summar
 
 # the summary warns of a switch met again and again (chatter) after this many tiny or rejected steps
 CHATTER = 1000
+PROGRESS_STEPS = 2048  # accepted steps between two progress(t, stats) calls
 CHATTER_SHARE = 0.1  # ... and at least this share of the steps (not the few after each of many sample hits)
 TINY_STEP = 1e-6  # of the run's span: a tiny step
 
@@ -209,8 +210,10 @@ class Simulation:
     far stays in `times` and `rows`, and the simulation cannot be advanced any further.
     """
 
-    def __init__(self, system: CompiledSystem, settings: SimSettings, *, batch: int | None = None):
+    def __init__(self, system: CompiledSystem, settings: SimSettings, *, batch: int | None = None,
+                 progress=None):
         self.system = system
+        self.progress = progress  # progress(t, stats) every PROGRESS_STEPS accepted steps, or None
         self.settings = settings.resolved()
         self.stats = RunStats(solver=self.settings.tableau.name)
         self.stats.switching = switching_blocks(system.plan)
@@ -270,6 +273,7 @@ class Simulation:
         evals = tab.evals_per_step(x.shape[0])  # derivative evaluations a step adds
         bi = 0
         tiny = TINY_STEP * (tf - t0) if tab.adaptive else 0.0  # a step this short is counted (chatter)
+        progress = self.progress
         out_dt = s.output_step
         n_grid = int(math.floor((tf - t0) / out_dt * (1 + 1e-12) + 1e-9))
         grid_end_extra = (t0 + n_grid * out_dt) < tf - tol
@@ -404,6 +408,8 @@ class Simulation:
                             times.append(to)
                             ko += 1
                     stats.steps += 1
+                    if progress is not None and not stats.steps % PROGRESS_STEPS:
+                        progress(t_new, stats)
                     if h_try < tiny:
                         stats.tiny_steps += 1
                         if stats.tiny_steps == CHATTER:
@@ -425,10 +431,14 @@ class Simulation:
             raise error from e
 
 
-def simulate(system: CompiledSystem, settings: SimSettings, *, batch: int | None = None) -> Result:
-    """Run the compiled system from start to stop; a Ctrl-C ends it early with what was logged."""
+def simulate(system: CompiledSystem, settings: SimSettings, *, batch: int | None = None,
+             progress=None) -> Result:
+    """Run the compiled system from start to stop; a Ctrl-C ends it early with what was logged.
+
+    progress(t, stats), if given, hears where the run is every PROGRESS_STEPS accepted steps.
+    """
     wall0 = time.perf_counter()
-    sim = Simulation(system, settings, batch=batch)
+    sim = Simulation(system, settings, batch=batch, progress=progress)
     interrupted = False
     error: GflowError | None = None
     try:

@@ -258,3 +258,32 @@ def test_as_a_process_run_and_check(tmp_path, diagram):
     p = run_process("check", "diagrams/invalid/unknown_port.yaml")
     assert p.returncode == 2 and p.stdout == ""
     assert p.stderr == (ROOT / "diagrams/invalid/unknown_port.expected").read_text()
+
+
+def test_a_long_run_shows_a_status_line_on_a_terminal_and_clears_it():
+    """gflow run's status (a terminal only): where the run is, its steps and wall time, then erased."""
+    import io
+    from types import SimpleNamespace
+
+    from gflow.commands.run import _Status
+    from gflow.simulate import RunStats
+    stream = io.StringIO()
+    status = _Status(SimpleNamespace(start=0.0, stop=10.0), stream)
+    status(2.5, RunStats(steps=4096, rejected=7))   # within its first second: nothing yet
+    assert stream.getvalue() == ""
+    status.next = 0.0                                # as if a second had passed
+    status(2.5, RunStats(steps=4096, rejected=7))
+    assert "t = 2.5 of 10 s (25 %), 4,096 steps, 7 rejected" in stream.getvalue()
+    status.clear()
+    assert stream.getvalue().endswith("\r\033[K")
+
+
+def test_no_status_line_where_stderr_is_not_a_terminal(monkeypatch, capsys):
+    """Captured or piped output gets no status line, even for a run it would be shown for."""
+    from gflow.commands.run import _Status
+    monkeypatch.setattr(_Status, "AFTER_S", 0.0)  # shown from the first progress call (8,042 steps: three)
+    assert main(["run", os.path.join(os.path.dirname(__file__), "..", "diagrams", "maglev_pid.yaml")]) == 0
+    assert "\r" not in capsys.readouterr().err
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # the same run "on a terminal" shows it
+    assert main(["run", os.path.join(os.path.dirname(__file__), "..", "diagrams", "maglev_pid.yaml")]) == 0
+    assert "\r  t = " in capsys.readouterr().err

@@ -603,3 +603,13 @@ def test_a_switch_fed_only_by_sampled_signals_is_not_named(tmp_path):
     assert "zero_order_hold" in sampled
     assert switching_blocks(model(tmp_path, text).system.plan) == ["s (sign)"]
     assert switching_blocks(model(tmp_path, sampled).system.plan) == []
+
+
+def test_progress_hears_where_a_long_run_is(tmp_path):
+    """simulate(progress=...) is called every PROGRESS_STEPS accepted steps with the time reached."""
+    from gflow.simulate import PROGRESS_STEPS
+    seen = []
+    r = model(tmp_path, SLIDE.format(stop=0.1002)).run(progress=lambda t, st: seen.append((t, st.steps)))
+    assert len(seen) == r.stats.steps // PROGRESS_STEPS >= 1
+    assert [s for _, s in seen] == [PROGRESS_STEPS * (k + 1) for k in range(len(seen))]
+    assert all(0 < t <= 0.1002 for t, _ in seen) and [t for t, _ in seen] == sorted(t for t, _ in seen)

@@ -62,8 +62,41 @@ def run(args) -> int:
         from ..errors import did_you_mean
         raise UsageError(f"gflow run: --reference {args.reference}: not logged; "
                          + (did_you_mean(args.reference, model.checked.log) or "logged: " + ", ".join(model.checked.log)))
-    result = model.run()
+    status = None if args.quiet or not sys.stderr.isatty() else _Status(model.settings, sys.stderr)
+    result = model.run(progress=status)
+    if status is not None:
+        status.clear()
     return report(args, result)
+
+
+class _Status:
+    """A one-line status on a terminal for a run that takes longer than a second (as Simulink's
+    status bar): where it is, its steps, its wall time."""
+
+    AFTER_S, EVERY_S = 1.0, 0.25
+
+    def __init__(self, settings, stream):
+        import time
+        self.clock = time.perf_counter
+        self.start, self.stop = settings.start, settings.stop
+        self.stream, self.wall0, self.next = stream, self.clock(), self.clock() + self.AFTER_S
+        self.shown = False
+
+    def __call__(self, t, stats):
+        now = self.clock()
+        if now < self.next:
+            return
+        self.next = now + self.EVERY_S
+        done = (t - self.start) / (self.stop - self.start) if self.stop > self.start else 1.0
+        self.stream.write(f"\r  t = {t:.6g} of {self.stop:g} s ({100 * done:.0f} %), {stats.steps:,} steps, "
+                          f"{stats.rejected:,} rejected, {now - self.wall0:.0f} s wall   ")
+        self.stream.flush()
+        self.shown = True
+
+    def clear(self):
+        if self.shown:
+            self.stream.write("\r\033[K")
+            self.stream.flush()
 
 
 def report(args, result) -> int:
