@@ -124,7 +124,7 @@ class PID(Block):
     def modes(self, t, x, u, p):
         """Clamp from this accepted point on: the output beyond a limit and ki e pushing it further."""
         v, ei, _ = self._continuous(x, u, p)
-        return (self._windup(p.ki * ei, v, p, None) != p.ki * ei,)
+        return (self._clamps(v, p.ki * ei, p),)
 
     def input_ports(self, p):
         return self.WEIGHTED_INPUTS if p.setpoint_weighting else self.inputs
@@ -150,6 +150,11 @@ class PID(Block):
     def _limit(self, v, p):
         return clip(v, p.lo, p.hi) if p.limited else v
 
+    @staticmethod
+    def _clamps(v, rate, p):
+        """Clamping's condition: the unclipped output v beyond a limit and the integrator's input pushing it on."""
+        return ((v > p.hi) & (rate > 0)) | ((v < p.lo) & (rate < 0))
+
     def _windup(self, rate, v, p, kb, m=None):
         """The integrator's input (ki e, or its increment) corrected for anti-windup; v unclipped output.
 
@@ -157,9 +162,7 @@ class PID(Block):
         clamp mode held over the step (continuous clamping; None: decided from v and rate now).
         """
         if p.mode == "clamping":
-            if m is not None:
-                return np.where(m != 0.0, 0.0, rate)
-            return np.where(((v > p.hi) & (rate > 0)) | ((v < p.lo) & (rate < 0)), 0.0, rate)
+            return np.where(self._clamps(v, rate, p) if m is None else m != 0.0, 0.0, rate)
         if p.mode == "back_calculation":
             return rate + kb * (self._limit(v, p) - v)
         return rate

@@ -52,6 +52,23 @@ class RunStats:
     switching: list = field(default_factory=list)  # 'name (type)' of the blocks that switch (Block.switches)
     chatter_t: float = math.nan         # where the CHATTER-th of them ended
 
+    def chatter(self) -> str:
+        """'' or the warning that steps collapsed on a switch (chatter), with where it began."""
+        if self.tiny_steps >= max(CHATTER, CHATTER_SHARE * self.steps):
+            what = (f"{self.tiny_steps} steps shorter than {TINY_STEP:g} of the run's span (the "
+                    f"{CHATTER}th at t = {self.chatter_t:.6g} s)")
+        elif self.rejected > max(self.steps, CHATTER):
+            what = f"more steps rejected than accepted (the last at t = {self.last_rejected_t:.6g} s)"
+        else:
+            return ""
+        where = ""
+        if self.switching:
+            more = ", ..." if len(self.switching) > 5 else ""
+            where = f" (blocks that switch: {', '.join(self.switching[:5])}{more})"
+        return (f"warning: {what}: the solution keeps meeting a switch{where}, one it slides along or sticks on "
+                "(dry friction, a clamp, a sign or comparison in a loop); see the block's doc, or docs/format.md "
+                "(Semantics, switches)")
+
     def summary(self) -> str:
         steps = (f"step {self.min_step_used:.3g}..{self.max_step_used:.3g} s" if self.steps else "no step taken")
         s = (f"solver {self.solver}: {self.steps} steps, {self.rejected} rejected, "
@@ -62,19 +79,8 @@ class RunStats:
             more = "" if len(self.forced_times) <= 5 else ", ..."
             s += (f"\n  warning: {self.forced_at_min_step} steps accepted at min_step with the error above "
                   f"tolerance (at t = {times}{more} s): loosen rtol/atol or lower min_step")
-        where = ""
-        if self.switching:
-            more = ", ..." if len(self.switching) > 5 else ""
-            where = f" (blocks that switch: {', '.join(self.switching[:5])}{more})"
-        why = (f"the solution keeps meeting a switch{where}, one it slides along or sticks on (dry friction, "
-               "a clamp, a sign or comparison in a loop); see the block's doc, or docs/format.md (Semantics, switches)")
-        if self.tiny_steps >= max(CHATTER, CHATTER_SHARE * self.steps):
-            s += (f"\n  warning: {self.tiny_steps} steps shorter than {TINY_STEP:g} of the run's span (the "
-                  f"{CHATTER}th at t = {self.chatter_t:.6g} s): {why}")
-        elif self.rejected > max(self.steps, CHATTER):
-            s += (f"\n  warning: more steps rejected than accepted (the last at t = {self.last_rejected_t:.6g} s): "
-                  f"{why}")
-        return s
+        chatter = self.chatter()
+        return s + (f"\n  {chatter}" if chatter else "")
 
 
 def _time_tol(span: float) -> float:
@@ -216,7 +222,6 @@ class Simulation:
         self.progress = progress  # progress(t, stats) every PROGRESS_STEPS accepted steps, or None
         self.settings = settings.resolved()
         self.stats = RunStats(solver=self.settings.tableau.name)
-        self.stats.switching = switching_blocks(system.plan)
         self.times: list[float] = []
         self.rows: list[tuple] = []
         self.tol = _time_tol(self.settings.stop - self.settings.start)
@@ -246,6 +251,8 @@ class Simulation:
             raise RuntimeError("this simulation has ended (an earlier call failed)") from None
 
     def result(self, *, interrupted: bool = False, error: GflowError | None = None) -> Result:
+        if not self.stats.switching and self.stats.chatter():  # the blocks its warning names, found when due
+            self.stats.switching = switching_blocks(self.system.plan)
         return Result.from_rows(self.system.log_names, self.times, self.rows, stats=self.stats,
                                 settings=self.settings, interrupted=interrupted, error=error,
                                 name=self.system.plan.checked.diagram.name)

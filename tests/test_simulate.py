@@ -520,12 +520,13 @@ def test_a_kernel_that_raises_is_named_like_a_method(tmp_path, monkeypatch):
 @pytest.mark.parametrize("fused", [True, False])
 def test_a_blocks_modes_that_raise_are_named_too(tmp_path, monkeypatch, fused):
     """The mode update (a PID's clamp) is generated code too: a failure there names the block."""
+    import dataclasses
+
     import blocks.control
-    from gflow.kernel import Kernel
     if fused:
         real = blocks.control.PID.kernel
-        monkeypatch.setattr(blocks.control.PID, "kernel", lambda self, p: Kernel(
-            output=real(self, p).output, derivative=real(self, p).derivative, modes=("nm0 = u0 / 0.0",)))
+        monkeypatch.setattr(blocks.control.PID, "kernel",
+                            lambda self, p: dataclasses.replace(real(self, p), modes=("nm0 = u0 / 0.0",)))
     else:
         def failing(self, t, x, u, p):
             raise ValueError("no mode")
