@@ -227,7 +227,9 @@ def test_deadlines_are_absolute_so_a_late_tick_does_not_shift_the_ones_after(tmp
     after = (r.t > 0.085) & ~missed
     # (deadlines taken from the late tick's end would leave every later tick 25 ms or more behind)
     assert np.median(np.abs(r.extra["lateness"][after])) < 0.3 * TICK
-    assert np.max(ticks.periods()) >= 0.04 - 1e-3
+    # the late tick's period holds its 35 ms sleep (it may itself have started late, so the
+    # next tick, on the original grid, can come less than 40 ms after its start)
+    assert np.max(ticks.periods()) >= 0.035
 
 
 def test_overrun_policy_stop_ends_the_run_saying_why(tmp_path, slow_block):
