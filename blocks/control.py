@@ -35,9 +35,12 @@ class PID(Block):
     inside every step. Where the output slides along a limit (the unclipped output held at
     it while the error changes) the clamp then switches from step to step instead of inside
     them, and an adaptive solver keeps its step: deciding it inside the steps, at every
-    stage, cost the paper's PID loop 30 times the steps (tests/blocks/test_control.py). The
-    price is that a clamp takes effect up to one step late, an integrator overshoot of at
-    most ki e h.
+    stage, cost the paper's PID loop 30 times the steps (tests/blocks/test_control.py). A
+    variable-step solver ends the step in which the clamp switches at the switch (located on
+    the step's dense output), so the integral stops where the output meets the limit; a
+    fixed-step solver switches at the step's end, up to one step late (an integrator
+    overshoot of at most ki e h). Sliding, the clamp is held over the whole step after a
+    flip (the error of that motion is of the order of the step).
 
     Inputs: the error u = r - y by default. With `setpoint_weighting: true` the block takes
     the setpoint `r` and the measurement `ym` instead, and acts with the proportional term

@@ -31,7 +31,9 @@ How to add a block type (one class in one module of blocks/):
    `derivative(t, x, u, p, m)` then gets them as `m` (None from a caller outside the engine,
    which must then decide the switch itself). Holding the switch over a step keeps the
    right-hand side smooth inside every step, so an adaptive solver does not chatter where a
-   trajectory slides along the switching surface (Simulink's modes do the same).
+   trajectory slides along the switching surface (Simulink's modes do the same). A
+   variable-step solver ends the step in which a mode switches at the switch, located by
+   calling `modes` on the step's dense output: keep it a cheap pure function of (t, x, u).
 9. Optionally, for speed: `kernel(p)` returns the same arithmetic as statements on Python
    floats (gflow/kernel.py says which names and operations a kernel may use), fused into a
    single run's compiled functions in place of the method calls. Blocks with sampled or

@@ -42,6 +42,7 @@ class CompiledSystem:
     _namespace: dict
     M: np.ndarray = None                 # modes of continuous blocks (held over each step)
     mode_update: Callable | None = None  # (t, x) -> bool: modes set after an accepted step; True if one changed
+    mode_check: Callable | None = None   # (t, x) -> bool: whether a mode would change at (t, x); sets nothing
 
     def hit(self, rates: frozenset) -> Callable:
         """(t, x) -> logged tuple: outputs with fresh values for blocks of these rates, then updates."""
@@ -335,19 +336,25 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
     src["major_update"] = _function("major_update", "t, x", body, plan.x_slices, n_x)
 
     modal = sorted(plan.m_slices)
-    if modal:  # modes: set after each accepted step from the blocks' modes(); True when one changed
+    if modal:
+        # modes: mode_update sets them after each accepted step from the blocks' modes() (True when
+        # one changed); mode_check says whether one would change at (t, x), setting nothing (to
+        # locate a switch inside a step)
         need = gen.closure(gen.driver_atoms(modal), set())
-        body = gen.outputs(need, set()) + ["changed = False"]
-        for i in modal:
-            a, b = plan.m_slices[i]
-            if i in gen.kernels and gen.kernels[i].modes:  # floats: nm<k> compared one by one
-                body += gen.kernel_lines(i, "modes")
-                for k in range(a, b):
-                    body += [f"if nm{k} != M[{k}]:", f"    M[{k}] = nm{k}", "    changed = True"]
-                continue
-            body += [f"m = MU{i}(t, xs{i}, {gen.inputs_arg(i)}, P{i})",
-                     f"if any_ne(m, M[{a}:{b}]):", f"    M[{a}:{b}] = m", "    changed = True"]
-        src["mode_update"] = _function("mode_update", "t, x", body + ["return changed"], plan.x_slices, n_x)
+        for name, setting in (("mode_update", True), ("mode_check", False)):
+            body = gen.outputs(need, set()) + ["changed = False"]
+            for i in modal:
+                a, b = plan.m_slices[i]
+                if i in gen.kernels and gen.kernels[i].modes:  # floats: nm<k> compared one by one
+                    body += gen.kernel_lines(i, "modes")
+                    for k in range(a, b):
+                        body += ([f"if nm{k} != M[{k}]:", f"    M[{k}] = nm{k}", "    changed = True"] if setting
+                                 else [f"if nm{k} != M[{k}]:", "    return True"])
+                    continue
+                body += [f"m = MU{i}(t, xs{i}, {gen.inputs_arg(i)}, P{i})"]
+                body += ([f"if any_ne(m, M[{a}:{b}]):", f"    M[{a}:{b}] = m", "    changed = True"] if setting
+                         else [f"if any_ne(m, M[{a}:{b}]):", "    return True"])
+            src[name] = _function(name, "t, x", body + ["return changed"], plan.x_slices, n_x)
 
     every = set(range(len(atoms)))
     fresh = {i for i in every if plan.kind(i) == "discrete"}
@@ -358,7 +365,8 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
         exec(compile(code, f"<gflow plan: {name}>", "exec"), ns)
         fns[name] = ns[name]
     sys = CompiledSystem(plan, fns["rhs"], fns["signals"], fns["major_update"], fns["init"], Z, H,
-                         _initial_x(plan), log_names, src, {}, ns, ns["M"], fns.get("mode_update"))
+                         _initial_x(plan), log_names, src, {}, ns, ns["M"], fns.get("mode_update"),
+                         fns.get("mode_check"))
     sys._gen = gen  # type: ignore[attr-defined]
     sys._log_tuple = log_tuple  # type: ignore[attr-defined]
     return sys

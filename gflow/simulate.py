@@ -32,6 +32,11 @@ CHATTER = 1000
 PROGRESS_STEPS = 2048  # accepted steps between two progress(t, stats) calls
 CHATTER_SHARE = 0.1  # ... and at least this share of the steps (not the few after each of many sample hits)
 TINY_STEP = 1e-6  # of the run's span: a tiny step
+# locating a mode switch inside a step: the bisection's resolution, as a share of the step
+SWITCH_RESOLUTION = 1e-9
+# a switch this early in a step that began with a switch: the trajectory slides along the
+# switching surface; the step keeps its mode (held, as without location) instead of ending
+SLIDING_SHARE = 1e-2
 
 
 @dataclass
@@ -51,6 +56,7 @@ class RunStats:
     tiny_steps: int = 0                 # accepted steps shorter than TINY_STEP of the run (adaptive solvers)
     switching: list = field(default_factory=list)  # 'name (type)' of the blocks that switch (Block.switches)
     chatter_t: float = math.nan         # where the CHATTER-th of them ended
+    switches_located: int = 0           # steps ended where a mode switched inside them (variable step)
 
     def chatter(self) -> str:
         """'' or the warning that steps collapsed on a switch (chatter), with where it began."""
@@ -74,6 +80,10 @@ class RunStats:
         s = (f"solver {self.solver}: {self.steps} steps, {self.rejected} rejected, "
              f"{self.nfev} derivative evaluations, {steps}, "
              f"{self.sample_hits} sample hits, {self.wall_s:.3f} s wall")
+        if self.switches_located:
+            n = self.switches_located
+            s += (f"\n  {n} mode switch{'es' if n > 1 else ''} located inside a step{'s' if n > 1 else ''} "
+                  "(each ended the step there)")
         if self.forced_at_min_step:
             times = ", ".join(f"{t:.4g}" for t in self.forced_times[:5])
             more = "" if len(self.forced_times) <= 5 else ", ..."
@@ -270,6 +280,10 @@ class Simulation:
         rhs, signals = system.rhs, system.signals
         major_update = system.major_update if plan.major else None
         mode_update = system.mode_update  # None without modes
+        # variable-step solvers end a step where a mode switches inside it (Simulink's zero-crossing location)
+        mode_check = system.mode_check if tab.adaptive else None
+        mode_changed = False  # the modes changed at the start of the step ahead
+        modes_checked = False  # mode_check found no switch at the end of the step just taken
         clock = _Clock(plan.rates, t0, tol)
         bps = collect_breakpoints(system, t0, tf)
         n_bps = len(bps)
@@ -320,8 +334,13 @@ class Simulation:
                                 major_update(t_cap, x)
                             major_update(t, x)
                             changed = True
-                        if mode_update is not None and mode_update(t, x):
-                            changed = True  # a switch held over the step ahead changed: a fresh k1
+                        if mode_update is not None:
+                            # unchanged where the step's end was checked and no hit or MAJOR update since
+                            mode_changed = False if modes_checked and not due and not major_update \
+                                else mode_update(t, x)
+                            modes_checked = False
+                            if mode_changed:
+                                changed = True  # a switch held over the step ahead changed: a fresh k1
                         while started and bi < n_bps and bps[bi] <= t + tol:
                             bi += 1
                             changed = True
@@ -402,12 +421,25 @@ class Simulation:
                     if not math.isfinite(float(np.add.reduce(x_new, axis=None))) and not np.all(np.isfinite(x_new)) \
                             and not _still_running((x_new,), alive, t_new, stats):
                         raise _nonfinite(system, tab, t, x, h_try, K, t_cap)
+                    f_new = None
+                    t_full, x_full = t_new, x_new  # the step as taken (its dense output)
+                    if mode_check is not None and not mode_check(t_new, x_new):
+                        modes_checked = True
+                    elif mode_check is not None:
+                        # a mode switched inside the step: end the step just past the switch, on the
+                        # dense output (unless the trajectory slides along the switching surface)
+                        f_new = K[-1] if tab.fsal or tab.P is not None else rhs(min(t_new, t_cap), x_new)
+                        t_sw = _locate_switch(mode_check, tab, t, x, t_new, x_new, K, f_new, tol)
+                        if t_sw < t_new - tol and not (mode_changed and t_sw - t < SLIDING_SHARE * h_try):
+                            t_new, x_new = t_sw, dense_output(tab, t, x, t_full, x_full, K, f_new, t_sw)
+                            stats.switches_located += 1
                     # dense output inside the step (variable-step solvers)
                     if ko < n_out and out_time(ko) < t_new - tol:
-                        f_new = K[-1] if tab.fsal or tab.P is not None else rhs(min(t_new, t_cap), x_new)
+                        if f_new is None:
+                            f_new = K[-1] if tab.fsal or tab.P is not None else rhs(min(t_new, t_cap), x_new)
                         while ko < n_out and out_time(ko) < t_new - tol:
                             to = out_time(ko)
-                            xi = dense_output(tab, t, x, t_new, x_new, K, f_new, to)
+                            xi = dense_output(tab, t, x, t_full, x_full, K, f_new, to)
                             row = signals(to, xi)
                             if not _finite_row(row) and not _still_running(row, alive, to, stats):
                                 raise _nonfinite(system, tab, t, x, h_try, K, t_cap, at=(to, xi))
@@ -417,14 +449,15 @@ class Simulation:
                     stats.steps += 1
                     if progress is not None and not stats.steps % PROGRESS_STEPS:
                         progress(t_new, stats)
-                    if h_try < tiny:
+                    h_done = t_new - t  # h_try, or less where a located switch ended the step
+                    if h_done < tiny:
                         stats.tiny_steps += 1
                         if stats.tiny_steps == CHATTER:
                             stats.chatter_t = t_new
-                    if h_try < stats.min_step_used:
-                        stats.min_step_used = h_try
-                    if h_try > stats.max_step_used:
-                        stats.max_step_used = h_try
+                    if h_done < stats.min_step_used:
+                        stats.min_step_used = h_done
+                    if h_done > stats.max_step_used:
+                        stats.max_step_used = h_done
                     t, x = t_new, x_new
                     pending = t < t_end - tol  # the events at t_end wait for the next command
                 self.t, self.x = t, x
@@ -511,6 +544,20 @@ def evaluate_step_by_step(system: CompiledSystem, t: float, x):
             yield info.name, "derivative", e, u, x[a:b]
             return
         yield info.name, "derivative", dx, u, x[a:b]
+
+
+def _locate_switch(check, tab, t0: float, x0, t1: float, x1, K, f1, tol: float) -> float:
+    """The earliest time found in the step t0 -> t1 at which check (a mode would change) holds on the
+    step's dense output, by bisection to SWITCH_RESOLUTION of the step: a time just past the switch."""
+    lo, hi = t0, t1
+    res = max(tol, SWITCH_RESOLUTION * (t1 - t0))
+    while hi - lo > res:
+        mid = 0.5 * (lo + hi)
+        if check(mid, dense_output(tab, t0, x0, t1, x1, K, f1, mid)):
+            hi = mid
+        else:
+            lo = mid
+    return hi
 
 
 def _before(t: float) -> float:

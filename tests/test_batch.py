@@ -155,6 +155,30 @@ def test_clamping_pid_batches_its_modes(tmp_path):
         assert min(np.max(np.abs(ys[i] - ys[j])) for i in range(4) for j in range(i)) > 1e-4
 
 
+def test_each_variants_clamp_is_located_in_its_own_step(tmp_path):
+    """PI on an error +1 (y = 1 + t) limited to 1.5, 2.5 or 3.5 per variant, rk45: every variant's
+    switch ends a step of the batch at its own time, so each output stops exactly at its limit."""
+    p = tmp_path / "pi.yaml"
+    p.write_text("""\
+gflow: 1
+name: pi
+simulation: {stop: 4.0, solver: rk45, rtol: 1.0e-6, atol: 1.0e-9, output_step: 0.01}
+blocks:
+  e: {type: constant, value: 1.0}
+  c: {type: pid, kp: 1.0, ki: 1.0, upper: 3.0, anti_windup: clamping}
+wires: [e -> c]
+log: [c.y]
+""")
+    variants = [{"c.upper": u} for u in (1.5, 2.5, 3.5)]
+    outs, alone, reports = batch_and_alone(str(p), ["c.upper"], variants)
+    assert reports[0].batched
+    for o, a, v in zip(outs, alone, variants):
+        t = o.result.t
+        np.testing.assert_allclose(o.result["c.y"], np.minimum(1.0 + t, v["c.upper"]), rtol=0, atol=1e-9)
+        assert a.result.stats.switches_located == 1
+    assert outs[0].result.stats.switches_located == 3
+
+
 def test_analytic_batch_with_own_initial_states(tmp_path):
     path = grow(tmp_path)
     variants = [{"k.k": k, "int.x0": x0} for k in (-1.0, -3.0) for x0 in (0.0, 2.0)]

@@ -94,6 +94,22 @@ def test_clamping_stops_the_integrator_at_the_limit():
     np.testing.assert_allclose(y, expected, rtol=0, atol=2e-3)
 
 
+@pytest.mark.parametrize("solver", ["rk23", "rk45", "rosenbrock23"])
+def test_a_variable_step_solver_clamps_where_the_output_reaches_the_limit(solver):
+    """The clamp is a mode held over each step; the step in which it switches ends at the switch,
+    located on the step's dense output, so the integral stops at 2 (not up to a step later: 0.08
+    too far at these steps)."""
+    r = run(diagram("""
+        e: {type: step, initial: 1.0, final: -1.0, t_step: 3.0}
+        c: {type: pid, kp: 1.0, ki: 1.0, upper: 3.0, anti_windup: clamping}
+    """, "- e -> c", stop=4.0, solver=solver, rtol=1e-6, atol=1e-9, output_step=0.01))
+    t, y = r.t, r["c.y"]
+    expected = np.where(t < 3.0, np.minimum(1.0 + t, 3.0), 4.0 - t)
+    np.testing.assert_allclose(y, expected, rtol=0, atol=1e-9)
+    assert r.stats.switches_located == 1 and r.stats.max_step_used > 0.05  # one switch, at t = 2
+    assert "1 mode switch located inside a step" in r.stats.summary()
+
+
 def test_without_anti_windup_the_integrator_winds_up():
     r = open_loop_pi("none")
     t, y = r.t, r["c.y"]
@@ -171,6 +187,9 @@ def test_clamping_slides_along_a_limit_without_chatter():
     clamped = runs["clamping"]
     assert clamped.stats.steps + clamped.stats.rejected < 1.5 * (runs["none"].stats.steps + runs["none"].stats.rejected)
     assert clamped["c.y"].max() == hi and np.sum(clamped["c.y"] == hi) > 300  # it does sit at the limit
+    # sliding, the clamp flips at the start of steps that began with a flip: those steps keep it
+    # held rather than end at each flip (which would take steps of 1e-9 of a step)
+    assert clamped.stats.tiny_steps == 0 and clamped.stats.switches_located < 100
     ref = _sliding_reference(KP, KI, KD, 1.0e4, hi, 0.1, stop, 1e-5)
     # a clamp takes effect up to one step late: an error of the order of ki e h in the integral
     err = np.max(np.abs(clamped["beam.y"] - ref))
