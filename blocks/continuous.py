@@ -161,9 +161,12 @@ class Integrator(Block):
 
     With limits the output is clipped and the state stops at the limit: while the state is
     at (or past) a limit and the input pushes further out, its derivative is zero, so it
-    leaves the limit as soon as the input changes sign (no windup). A variable-step solver
-    may carry the state a fraction of one step past the limit; the output never leaves
-    [lower, upper].
+    leaves the limit as soon as the input changes sign (no windup). The stop is a mode, as
+    Simulink's limited integrator: decided after every accepted step and held over the next,
+    and a variable-step solver ends the step in which the state reaches a limit there
+    (located on the step's dense output), so the state stops at the limit (to about 1e-9 of
+    a step's travel); a fixed-step solver stops it at the end of that step, up to a step's
+    travel past the limit. The output never leaves [lower, upper].
     """
 
     type_name = "integrator"
@@ -178,8 +181,16 @@ class Integrator(Block):
     direct_feedthrough = False
     linear = True  # without limits; linearize ignores them
 
-    def switches(self, p):
-        return p.lower is not None or p.upper is not None  # the derivative stops at a limit
+    def n_modes(self, p):
+        return 1 if p.lower is not None or p.upper is not None else 0  # 1.0: stopped at a limit
+
+    def modes(self, t, x, u, p):
+        """Stopped from this accepted point on: the state at (or past) a limit and the input pushing on."""
+        return (self._stops(x[0], u[0], p),)
+
+    @staticmethod
+    def _stops(x, v, p):
+        return ((x >= p.hi) & (v > 0)) | ((x <= p.lo) & (v < 0))
 
     def validate(self, p):
         lo = -np.inf if p.lower is None else p.lower
@@ -203,12 +214,11 @@ class Integrator(Block):
             return np.minimum(np.maximum(x[0], p.lo), p.hi)
         return x[0]
 
-    def derivative(self, t, x, u, p):
+    def derivative(self, t, x, u, p, m=None):
         dx = np.empty_like(x)
-        if p.limited:
+        if p.limited:  # stopped: the mode held over the step, or (outside the engine) decided now
             v = u[0]
-            held = ((x[0] >= p.hi) & (v > 0)) | ((x[0] <= p.lo) & (v < 0))
-            dx[0] = np.where(held, 0.0, v)
+            dx[0] = np.where(self._stops(x[0], v, p) if m is None else m[0] != 0.0, 0.0, v)
         else:
             dx[0] = u[0]
         return dx
@@ -218,7 +228,8 @@ class Integrator(Block):
             return Kernel(output=("y0 = x0",), derivative=("dx0 = u0",))
         lo, hi = lit(p.lo), lit(p.hi)
         return Kernel(output=(f"y0 = {lo} if x0 < {lo} else {hi} if x0 > {hi} else x0",),
-                      derivative=(f"dx0 = 0.0 if (x0 >= {hi} and u0 > 0) or (x0 <= {lo} and u0 < 0) else u0",))
+                      derivative=("dx0 = 0.0 if m0 else u0",),
+                      modes=(f"nm0 = 1.0 if (x0 >= {hi} and u0 > 0) or (x0 <= {lo} and u0 < 0) else 0.0",))
 
     def linearize(self, p):
         return np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1))

@@ -45,6 +45,22 @@ def test_integrator_limits_hold_and_release_without_windup():
     assert abs(y[np.searchsorted(t, 1.5)] - 0.0) < 2e-3
 
 
+@pytest.mark.parametrize("solver", ["rk23", "rk45", "rosenbrock23"])
+def test_a_variable_step_solver_stops_the_integral_at_its_limit(solver):
+    """The same, with steps of up to 0.06 s (loose tolerances, a linear integrand): the stop is a
+    mode, and the step that reaches a limit ends there (located), so the state is not carried
+    past it and the reversal at t = 1 leaves the limit at once. Stopping at the step's end
+    instead (no location) left the state 0.056 past 0.5, and the output at 0.5 until t = 1.05."""
+    r = run(diagram("""
+        u: {type: step, initial: 1.0, final: -1.0, t_step: 1.0}
+        i: {type: integrator, lower: -0.5, upper: 0.5}
+    """, "- u -> i", stop=3.0, solver=solver, rtol=1e-3, atol=1e-6, output_step=0.01))
+    t, y = r.t, r["i.y"]
+    expected = np.where(t < 1.0, np.minimum(t, 0.5), np.maximum(0.5 - (t - 1.0), -0.5))
+    np.testing.assert_allclose(y, expected, rtol=0, atol=1e-9)
+    assert r.stats.switches_located == 2 and r.stats.max_step_used > 0.05
+
+
 def test_integrator_derivative_stops_only_when_pushing_outward():
     b = make("integrator", lower=-1.0, upper=2.0)
     blk, p = b.block, b.params
