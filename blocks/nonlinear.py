@@ -316,8 +316,10 @@ class CoulombFriction(Block):
     As Simulink's block of the same name, by default. A body that sticks (the other forces on
     it smaller than coulomb) then has its velocity sit at 0 while sign(u) flips between
     -1 and +1 from one solver stage to the next: a variable-step solver shrinks its steps to
-    about 1e-7 s and the run crawls (a mass on a spring, stuck at t = 6.2 s: 477,044 steps and
-    1.1 million rejected for the next 0.3 s). `threshold` is the remedy Simscape's friction
+    about 1e-7 s, and the run crawls until it stops stuck on the switch (E311, after 20,000
+    tiny steps in a row: diagrams/stick_slip.yaml without its threshold stops so at t = 6.29 s,
+    0.005 s after the mass stuck, having taken 2.4 rejected steps for each accepted one).
+    `threshold` is the remedy Simscape's friction
     blocks use: below that speed the friction is linear, coulomb u / threshold, so the sticking
     is a smooth (if stiff) regime and the body creeps at about threshold (net force / coulomb).
     Choose it far below the speeds of interest, e.g. 1e-4 of them; rk45 then steps at about

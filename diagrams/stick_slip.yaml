@@ -6,7 +6,8 @@ description: >
   and loses 2 F/k of amplitude: 1 -> -0.4 (t = pi) -> -0.2 (t = 2 pi), where the spring's
   0.2 N cannot beat the friction's 0.3 N and the mass sticks. The friction's threshold
   (1e-4 m/s) makes it linear below that speed: without it, sign(x') flips at every solver
-  stage once the mass sticks and rk45 crawls (docs/blocks.md, coulomb_friction).
+  stage once the mass sticks, rk45 crawls and the run stops stuck on the switch (error E311;
+  docs/blocks.md, coulomb_friction).
 simulation:
   stop: 10.0
   solver: rk45

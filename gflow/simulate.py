@@ -32,6 +32,11 @@ CHATTER = 1000
 PROGRESS_STEPS = 2048  # accepted steps between two progress(t, stats) calls
 CHATTER_SHARE = 0.1  # ... and at least this share of the steps (not the few after each of many sample hits)
 TINY_STEP = 1e-6  # of the run's span: a tiny step
+# a run stops, stuck on a switch (E311), after this many tiny steps in a row, each also below
+# STUCK_SHARE of the longest step it took (a stiff loop's steps are small but not collapsed),
+# where the diagram has blocks that switch inside steps (Simulink stops on consecutive zero crossings)
+STUCK_STEPS = 20_000
+STUCK_SHARE = 1e-4
 # locating a mode switch inside a step: the bisection's resolution, as a share of the step
 SWITCH_RESOLUTION = 1e-9
 # a switch this early in a step that began with a switch: the trajectory slides along the
@@ -294,6 +299,7 @@ class Simulation:
         evals = tab.evals_per_step(x.shape[0])  # derivative evaluations a step adds
         bi = 0
         tiny = TINY_STEP * (tf - t0) if tab.adaptive else 0.0  # a step this short is counted (chatter)
+        tiny_run = 0  # tiny steps in a row (a stuck run: STUCK_STEPS); -1: no block switches, never stuck
         progress = self.progress
         out_dt = s.output_step
         n_grid = int(math.floor((tf - t0) / out_dt * (1 + 1e-12) + 1e-9))
@@ -454,6 +460,15 @@ class Simulation:
                         stats.tiny_steps += 1
                         if stats.tiny_steps == CHATTER:
                             stats.chatter_t = t_new
+                        if tiny_run >= 0:
+                            tiny_run += 1
+                            if tiny_run >= STUCK_STEPS and h_done < STUCK_SHARE * stats.max_step_used:
+                                stats.switching = stats.switching or switching_blocks(plan)
+                                if stats.switching:
+                                    raise _stuck(stats, t_new, h_done, tf - t0)
+                                tiny_run = -1
+                    elif tiny_run > 0:
+                        tiny_run = 0
                     if h_done < stats.min_step_used:
                         stats.min_step_used = h_done
                     if h_done > stats.max_step_used:
@@ -544,6 +559,18 @@ def evaluate_step_by_step(system: CompiledSystem, t: float, x):
             yield info.name, "derivative", e, u, x[a:b]
             return
         yield info.name, "derivative", dx, u, x[a:b]
+
+
+def _stuck(stats: RunStats, t: float, h: float, span: float) -> SolverError:
+    more = ", ..." if len(stats.switching) > 5 else ""
+    return SolverError(
+        f"the solver is stuck on a switch: {STUCK_STEPS:,} steps in a row shorter than {TINY_STEP:g} of the "
+        f"run's span (the last {h:.3g} s; the longest step before {stats.max_step_used:.3g} s); the solution "
+        f"slides along or sticks on a discontinuity of {', '.join(stats.switching[:5])}{more}, which every step "
+        "across must be tiny to resolve. Fix: give the switch a smooth or a held form (coulomb_friction's "
+        "threshold, the block behind a zero_order_hold), use a fixed-step solver, or set a min_step the run "
+        f"may take (e.g. --min-step {max(span * 1e-5, 1e-9):.1g}: steps at min_step are accepted and counted)",
+        t=t, code="E311")
 
 
 def _locate_switch(check, tab, t0: float, x0, t1: float, x1, K, f1, tol: float) -> float:

@@ -588,6 +588,43 @@ def test_a_solution_sliding_on_a_switch_is_finished_and_the_summary_says_where_i
     assert "blocks that switch: s (sign))" in st.summary()  # the diagram's blocks whose output jumps
 
 
+def test_a_run_stuck_on_a_switch_stops_saying_where_and_how_to_go_on(tmp_path):
+    """x' = -sign(x) for 1 s: sliding from t = 0.1 on at steps of 1e-8 s would take 1e8 steps (hours).
+    After STUCK_STEPS tiny steps in a row the run stops with E311, naming the switch and the fixes,
+    and keeps what it logged; the min_step it suggests then finishes the run, accepted at min_step."""
+    r = model(tmp_path, SLIDE.format(stop=1.0)).run()
+    e = r.error
+    assert isinstance(e, SolverError) and e.code == "E311" and 0.1 < e.t < 0.2
+    assert "stuck on a switch" in str(e) and "s (sign)" in str(e) and "--min-step 1e-05" in str(e)
+    assert r.t[-1] <= e.t and len(r.t) > 100 and not r.ok
+    np.testing.assert_allclose(r["x.y"], np.maximum(0.1 - r.t, 0.0), rtol=0, atol=1e-6)
+    r = model(tmp_path, SLIDE.format(stop=1.0).replace("atol: 1.0e-9", "atol: 1.0e-9, min_step: 1.0e-5")).run()
+    assert r.ok and r.t[-1] == 1.0 and r.stats.forced_at_min_step > 1000
+    np.testing.assert_allclose(r["x.y"], np.maximum(0.1 - r.t, 0.0), rtol=0, atol=1e-6)
+
+
+def test_small_steps_that_did_not_collapse_are_not_stuck(tmp_path, monkeypatch):
+    """A stiff loop (x' = 1e4 (sign(sin 2 pi t) - x)) steps at its stability limit, every step
+    counted tiny here: its steps are all alike, not collapsed from longer ones, so it runs on."""
+    import gflow.simulate as simulate
+    monkeypatch.setattr(simulate, "TINY_STEP", 1.0)
+    monkeypatch.setattr(simulate, "STUCK_STEPS", 500)
+    r = model(tmp_path, """\
+        gflow: 1
+        simulation: {stop: 0.5, solver: rk45, rtol: 1.0e-3, atol: 1.0e-3}
+        blocks:
+          w: {type: sine, frequency: 1.0}
+          s: {type: sign}
+          e: {type: sum, signs: "+-"}
+          k: {type: gain, k: 1.0e4}
+          x: {type: integrator}
+        wires: [w -> s, s -> e.u1, x -> e.u2, e -> k, k -> x]
+        """).run()
+    assert r.ok and r.stats.steps > 1000 and r.stats.tiny_steps == r.stats.steps
+    r = model(tmp_path, SLIDE.format(stop=1.0)).run()
+    assert r.error is not None and r.error.code == "E311"
+
+
 def test_an_ordinary_run_has_no_chatter_warning(tmp_path):
     r = model(tmp_path, SLIDE.format(stop=0.09)).run()
     assert r.stats.tiny_steps == 0 and "warning" not in r.stats.summary()
