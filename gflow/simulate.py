@@ -31,12 +31,13 @@ MAX_MIN_STEP_TIMES = 20  # how many times of steps forced at min_step the summar
 CHATTER = 1000
 PROGRESS_STEPS = 2048  # accepted steps between two progress(t, stats) calls
 CHATTER_SHARE = 0.1  # ... and at least this share of the steps (not the few after each of many sample hits)
-TINY_STEP = 1e-6  # of the run's span: a tiny step
-# a run stops, stuck on a switch (E311), after this many tiny steps in a row, each also below
-# STUCK_SHARE of the longest step it took (a stiff loop's steps are small but not collapsed),
-# where the diagram has blocks that switch inside steps (Simulink stops on consecutive zero crossings)
+# a tiny step: shorter than TINY_STEP of the run's span and than COLLAPSED of the longest step the
+# run took so far (a stiff loop's steps are small but alike, not collapsed)
+TINY_STEP = 1e-6
+COLLAPSED = 1e-4
+# a run stops, stuck on a switch (E311), after this many tiny steps in a row where the diagram
+# has blocks that switch inside steps (as Simulink stops on consecutive zero crossings)
 STUCK_STEPS = 20_000
-STUCK_SHARE = 1e-4
 # locating a mode switch inside a step: the bisection's resolution, as a share of the step
 SWITCH_RESOLUTION = 1e-9
 # a switch this early in a step that began with a switch: the trajectory slides along the
@@ -58,7 +59,7 @@ class RunStats:
     wall_s: float = 0.0
     failed_variants: dict = field(default_factory=dict)  # a batch: variant (column) -> time it went NaN/Inf
     last_rejected_t: float = math.nan  # where the latest rejected step began
-    tiny_steps: int = 0                 # accepted steps shorter than TINY_STEP of the run (adaptive solvers)
+    tiny_steps: int = 0                 # accepted tiny steps (adaptive solvers): see TINY_STEP
     switching: list = field(default_factory=list)  # 'name (type)' of the blocks that switch (Block.switches)
     chatter_t: float = math.nan         # where the CHATTER-th of them ended
     switches_located: int = 0           # steps ended where a mode switched inside them (variable step)
@@ -66,8 +67,8 @@ class RunStats:
     def chatter(self) -> str:
         """'' or the warning that steps collapsed on a switch (chatter), with where it began."""
         if self.tiny_steps >= max(CHATTER, CHATTER_SHARE * self.steps):
-            what = (f"{self.tiny_steps} steps shorter than {TINY_STEP:g} of the run's span (the "
-                    f"{CHATTER}th at t = {self.chatter_t:.6g} s)")
+            what = (f"{self.tiny_steps} steps shorter than {TINY_STEP:g} of the run's span and {COLLAPSED:g} "
+                    f"of its longest step (the {CHATTER}th at t = {self.chatter_t:.6g} s)")
         elif self.rejected > max(self.steps, CHATTER):
             what = f"more steps rejected than accepted (the last at t = {self.last_rejected_t:.6g} s)"
         else:
@@ -456,13 +457,13 @@ class Simulation:
                     if progress is not None and not stats.steps % PROGRESS_STEPS:
                         progress(t_new, stats)
                     h_done = t_new - t  # h_try, or less where a located switch ended the step
-                    if h_done < tiny:
+                    if h_done < tiny and h_done < COLLAPSED * stats.max_step_used:
                         stats.tiny_steps += 1
                         if stats.tiny_steps == CHATTER:
                             stats.chatter_t = t_new
                         if tiny_run >= 0:
                             tiny_run += 1
-                            if tiny_run >= STUCK_STEPS and h_done < STUCK_SHARE * stats.max_step_used:
+                            if tiny_run >= STUCK_STEPS:
                                 stats.switching = stats.switching or switching_blocks(plan)
                                 if stats.switching:
                                     raise _stuck(stats, t_new, h_done, tf - t0)
@@ -565,7 +566,8 @@ def _stuck(stats: RunStats, t: float, h: float, span: float) -> SolverError:
     more = ", ..." if len(stats.switching) > 5 else ""
     return SolverError(
         f"the solver is stuck on a switch: {STUCK_STEPS:,} steps in a row shorter than {TINY_STEP:g} of the "
-        f"run's span (the last {h:.3g} s; the longest step before {stats.max_step_used:.3g} s); the solution "
+        f"run's span and {COLLAPSED:g} of its longest step (the last {h:.3g} s, the longest "
+        f"{stats.max_step_used:.3g} s); the solution "
         f"slides along or sticks on a discontinuity of {', '.join(stats.switching[:5])}{more}, which every step "
         "across must be tiny to resolve. Fix: give the switch a smooth or a held form (coulomb_friction's "
         "threshold, the block behind a zero_order_hold), use a fixed-step solver, or set a min_step the run "

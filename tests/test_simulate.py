@@ -584,7 +584,7 @@ def test_a_solution_sliding_on_a_switch_is_finished_and_the_summary_says_where_i
     np.testing.assert_allclose(r["x.y"], np.maximum(0.1 - t, 0.0), rtol=0, atol=1e-6)
     st = r.stats
     assert st.tiny_steps >= 1000 and 0.1 <= st.chatter_t < 0.1002
-    assert f"steps shorter than 1e-06 of the run's span (the 1000th at t = {st.chatter_t:.6g} s)" in st.summary()
+    assert f"steps shorter than 1e-06 of the run's span and 0.0001 of its longest step (the 1000th at t = {st.chatter_t:.6g} s)" in st.summary()
     assert "blocks that switch: s (sign))" in st.summary()  # the diagram's blocks whose output jumps
 
 
@@ -605,7 +605,8 @@ def test_a_run_stuck_on_a_switch_stops_saying_where_and_how_to_go_on(tmp_path):
 
 def test_small_steps_that_did_not_collapse_are_not_stuck(tmp_path, monkeypatch):
     """A stiff loop (x' = 1e4 (sign(sin 2 pi t) - x)) steps at its stability limit, every step
-    counted tiny here: its steps are all alike, not collapsed from longer ones, so it runs on."""
+    shorter than TINY_STEP of the span here: its steps are all alike, not collapsed from longer
+    ones, so they are not tiny: no warning, and it runs on."""
     import gflow.simulate as simulate
     monkeypatch.setattr(simulate, "TINY_STEP", 1.0)
     monkeypatch.setattr(simulate, "STUCK_STEPS", 500)
@@ -620,7 +621,8 @@ def test_small_steps_that_did_not_collapse_are_not_stuck(tmp_path, monkeypatch):
           x: {type: integrator}
         wires: [w -> s, s -> e.u1, x -> e.u2, e -> k, k -> x]
         """).run()
-    assert r.ok and r.stats.steps > 1000 and r.stats.tiny_steps == r.stats.steps
+    assert r.ok and r.stats.steps > 1000 and r.stats.max_step_used < 1e-3 * 0.5
+    assert r.stats.tiny_steps == 0 and "warning" not in r.stats.summary()
     r = model(tmp_path, SLIDE.format(stop=1.0)).run()
     assert r.error is not None and r.error.code == "E311"
 
