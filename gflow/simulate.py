@@ -88,8 +88,8 @@ class RunStats:
              f"{self.sample_hits} sample hits, {self.wall_s:.3f} s wall")
         if self.switches_located:
             n = self.switches_located
-            s += (f"\n  {n} mode switch{'es' if n > 1 else ''} located inside a step{'s' if n > 1 else ''} "
-                  "(each ended the step there)")
+            s += (f"\n  {n} mode switches located inside steps (each ended its step there)" if n > 1 else
+                  "\n  1 mode switch located inside a step (it ended the step there)")
         if self.forced_at_min_step:
             times = ", ".join(f"{t:.4g}" for t in self.forced_times[:5])
             more = "" if len(self.forced_times) <= 5 else ", ..."

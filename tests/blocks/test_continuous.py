@@ -59,6 +59,7 @@ def test_a_variable_step_solver_stops_the_integral_at_its_limit(solver):
     expected = np.where(t < 1.0, np.minimum(t, 0.5), np.maximum(0.5 - (t - 1.0), -0.5))
     np.testing.assert_allclose(y, expected, rtol=0, atol=1e-9)
     assert r.stats.switches_located == 2 and r.stats.max_step_used > 0.05
+    assert "2 mode switches located inside steps (each ended its step there)" in r.stats.summary()
 
 
 def test_integrator_derivative_stops_only_when_pushing_outward():
