@@ -16,7 +16,9 @@ How to add a block type (one class in one module of blocks/):
    Continuous blocks' states are integrated (`derivative`); sampled and MAJOR blocks'
    states are replaced by `update` at their hits.
 5. Declare `direct_feedthrough` (a bool or a method of p): True when `output` reads `u`.
-   The contract test checks the claim.
+   The contract test checks the claim. A block without state whose `output` reads `t`
+   itself declares `reads_time = True`; without it, a block fed only by sampled signals is
+   computed at their hits and held between (plan.inherited).
 6. Write the pure methods: `prepare(p)` (derived constants, once, returns p), optionally
    `initial_state(p)`, then `output(t, x, u, p)` and `derivative(t, x, u, p)` or
    `update(t, x, u, p)`. `x` is this block's slice of the state (None when it has none),
@@ -165,6 +167,7 @@ class Block:
     params: ClassVar[tuple[Param, ...]] = ()
     n_states: ClassVar[Any] = 0
     n_modes: ClassVar[Any] = 0  # values held over each step, set by `modes` (continuous blocks)
+    reads_time: ClassVar[bool] = False  # a stateless block whose output reads t itself, not only u
     sample_time: ClassVar[Any] = None
     direct_feedthrough: ClassVar[Any] = True
     linear: ClassVar[bool] = False  # True: `linearize` gives an exact LTI model

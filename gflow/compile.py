@@ -170,7 +170,7 @@ class _Gen:
 
     def deps(self, i: int, fresh: set[int]) -> list[int]:
         info = self.atoms[i].info
-        if self.plan.kind(i) == "discrete" and i not in fresh:
+        if (self.plan.kind(i) == "discrete" or i in self.plan.inherited) and i not in fresh:
             return []
         if not info.feedthrough:
             return []
@@ -197,15 +197,16 @@ class _Gen:
             if not outs:
                 continue
             lhs = ", ".join(outs)
-            if self.plan.kind(i) == "discrete" and i not in fresh:
+            held = self.plan.kind(i) == "discrete" or i in self.plan.inherited
+            if held and i not in fresh:
                 lines.append(f"{lhs} = " + ", ".join(f"H[{self.held_index[(i, j)]}]" for j in range(len(outs))))
                 continue
             if i in self.kernels:
                 lines.extend(self.kernel_lines(i, "output"))
-                continue
-            u = self.inputs_arg(i) if info.feedthrough else "None"
-            lines.append(f"{lhs} = O{i}(t, {self.state_arg(i)}, {u}, P{i})")
-            if self.plan.kind(i) == "discrete":
+            else:
+                u = self.inputs_arg(i) if info.feedthrough else "None"
+                lines.append(f"{lhs} = O{i}(t, {self.state_arg(i)}, {u}, P{i})")
+            if held:
                 for j, s in enumerate(outs):
                     lines.append(f"H[{self.held_index[(i, j)]}] = {s}")
         return lines
@@ -282,7 +283,7 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
     ns: dict = {"empty_like": np.empty_like, "np": np, "array": np.array, **HELPERS}
     held_index: dict[tuple[int, int], int] = {}
     for i in range(len(atoms)):
-        if plan.kind(i) == "discrete":
+        if plan.kind(i) == "discrete" or i in plan.inherited:
             for j in range(len(atoms[i].info.outputs)):
                 held_index[(i, j)] = len(held_index)
     for i, a in enumerate(atoms):
@@ -357,7 +358,7 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
             src[name] = _function(name, "t, x", body + ["return changed"], plan.x_slices, n_x)
 
     every = set(range(len(atoms)))
-    fresh = {i for i in every if plan.kind(i) == "discrete"}
+    fresh = {i for i in every if plan.kind(i) == "discrete" or i in plan.inherited}
     src["init"] = _function("init", "t, x", gen.outputs(every, fresh) + [log_tuple], plan.x_slices, n_x)
 
     fns = {}
@@ -383,7 +384,7 @@ def _any_ne(new, old) -> bool:
 def _build_hit(sys: CompiledSystem, rates: frozenset) -> Callable:
     plan = sys.plan
     gen: _Gen = sys._gen  # type: ignore[attr-defined]
-    fresh = {i for r in rates for i in plan.rate_blocks[r]}
+    fresh = {i for r in rates for i in plan.rate_blocks[r]} | {i for i, rs in plan.inherited.items() if rs & rates}
     body = gen.outputs(set(range(len(plan.checked.atoms))), fresh)
     for r in sorted(rates):
         for i in plan.rate_blocks[r]:

@@ -34,6 +34,9 @@ class ExecutionPlan:
     signal_index: dict[tuple[int, int], int] = field(default_factory=dict)
     m_slices: dict[int, tuple[int, int]] = field(default_factory=dict)  # modes of continuous blocks
     n_m: int = 0
+    # stateless blocks fed only by sampled signals (or by such blocks): constant between the hits of
+    # these rates, so computed at those hits and held, as Simulink's inherited sample times
+    inherited: dict[int, frozenset] = field(default_factory=dict)
 
     @property
     def atoms(self) -> list[BlockInfo]:
@@ -71,7 +74,11 @@ class ExecutionPlan:
                 a, b = self.m_slices[i]
                 extra.append(f"modes m[{a}:{b}] (set after each accepted step)")
             t = info.timing
-            extra.append("continuous" if t is None else "each step" if t == MAJOR else f"every {t[0]:g} s")
+            if i in self.inherited:
+                extra.append("at the hits of its inputs (" + ", ".join(f"{r[0]:g} s" for r in sorted(self.inherited[i]))
+                             + "), held between")
+            else:
+                extra.append("continuous" if t is None else "each step" if t == MAJOR else f"every {t[0]:g} s")
             extra.append("feedthrough" if info.feedthrough else "no feedthrough")
             lines.append(f"  {k + 1:3d}. {info.name} ({info.block.type_name}): " + ", ".join(extra))
         return "\n".join(lines)
@@ -127,12 +134,44 @@ def build_plan(checked: CheckedDiagram, sink: DiagnosticSink | None = None) -> E
         if a.info.n_modes:
             plan.m_slices[i] = (plan.n_m, plan.n_m + a.info.n_modes)
             plan.n_m += a.info.n_modes
+    plan.inherited = inherited_rates(plan)
     idx = 0
     for i, a in enumerate(atoms):
         for j in range(len(a.info.outputs)):
             plan.signal_index[(i, j)] = idx
             idx += 1
     return plan
+
+
+def inherited_rates(plan: ExecutionPlan) -> dict[int, frozenset]:
+    """The stateless continuous blocks whose inputs are all sampled (directly or through such
+    blocks), with the rates whose hits change them. Their outputs only change at those hits,
+    so the compiled code computes them there and holds them, instead of at every evaluation
+    (a calibration table behind a zero-order hold). Blocks whose output reads t itself
+    (Block.reads_time) are not held."""
+    atoms = plan.checked.atoms
+    out: dict[int, frozenset] = {}
+    for i in plan.order:
+        a = atoms[i]
+        info = a.info
+        if (info.timing is not None or info.n_states or info.n_modes or not a.drivers or not info.outputs
+                or not info.feedthrough or info.block.reads_time):
+            continue
+        rates: set = set()
+        for d in a.drivers:
+            if d is None:
+                break
+            j = d[0]
+            tj = atoms[j].info.timing
+            if j in out:
+                rates |= out[j]
+            elif tj is not None and tj != MAJOR:
+                rates.add(tj)
+            else:
+                break
+        else:
+            out[i] = frozenset(rates)
+    return out
 
 
 def feedthrough_graph(names: Sequence[str], links: Iterable[Link]) -> nx.DiGraph:

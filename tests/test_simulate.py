@@ -653,3 +653,102 @@ def test_progress_hears_where_a_long_run_is(tmp_path):
     assert len(seen) == r.stats.steps // PROGRESS_STEPS >= 1
     assert [s for _, s in seen] == [PROGRESS_STEPS * (k + 1) for k in range(len(seen))]
     assert all(0 < t <= 0.1002 for t, _ in seen) and [t for t, _ in seen] == sorted(t for t, _ in seen)
+
+
+# --- blocks fed only by sampled signals: computed at the hits, held between (inherited rates) ----
+
+HELD = """\
+gflow: 1
+name: held
+simulation: {stop: 0.1, solver: rk45, rtol: 1.0e-9, atol: 1.0e-12, output_step: 0.001}
+blocks:
+  w:  {type: sine, frequency: 3.0}
+  a:  {type: zero_order_hold, sample_time: 0.01}
+  b:  {type: zero_order_hold, sample_time: 0.015, offset: 0.002}
+  sq: {type: product, ops: "**"}
+  s:  {type: sum, signs: "+-"}
+  g:  {type: gain, k: 2.0}
+  i:  {type: integrator}
+wires: [w -> a, w -> b, a -> sq.u1, a -> sq.u2, sq -> s.u1, b -> s.u2, s -> g, g -> i]
+log: [g.y, i.y]
+"""
+
+
+def _held(t, T, off=0.0):
+    """sin(6 pi t_k) at the latest hit t_k = off + k T <= t (0 before the first)."""
+    k = np.floor((t - off) / T + 1e-9)
+    return np.where(k >= 0, np.sin(6 * np.pi * (off + k * T)), 0.0)
+
+
+def test_blocks_fed_by_sampled_signals_are_computed_at_their_hits_and_held(tmp_path):
+    """sq, s and g see only zero-order holds: the plan holds them (s and g at the hits of both
+    rates), the right-hand side reads them, and they are what the blocks compute from the held
+    samples: g = 2 (a^2 - b), and the integral of that staircase, exactly."""
+    m = model(tmp_path, HELD)
+    plan = m.system.plan
+    by_name = {a.info.name: i for i, a in enumerate(plan.checked.atoms)}
+    fast, slow = (0.01, 0.0), (0.015, 0.002)
+    assert {plan.checked.atoms[i].info.name: rs for i, rs in plan.inherited.items()} == {
+        "sq": frozenset({fast}), "s": frozenset({fast, slow}), "g": frozenset({fast, slow})}
+    rhs = m.system.source["rhs"] + m.system.source.get("rhs_floats", "")
+    assert f"# K{by_name['g']} output" not in rhs and f"# K{by_name['g']} output" in m.system.source["init"]
+    assert "at the hits of its inputs (0.01 s, 0.015 s), held between" in plan.describe()
+    r = m.run()
+    t = r.t
+    g = 2 * (_held(t, 0.01) ** 2 - _held(t, 0.015, 0.002))
+    np.testing.assert_allclose(r["g.y"], g, rtol=0, atol=1e-12)
+    fine = np.linspace(0, 0.1, 100_001)  # the staircase integrated on a grid that holds every hit
+    gf = 2 * (_held(fine, 0.01) ** 2 - _held(fine, 0.015, 0.002))
+    integral = np.concatenate(([0.0], np.cumsum(gf[:-1] * np.diff(fine))))
+    np.testing.assert_allclose(r["i.y"], np.interp(t, fine, integral), rtol=0, atol=3e-6)
+
+
+def test_held_blocks_give_what_computing_them_at_every_evaluation_gives(tmp_path, monkeypatch):
+    """The rig twin (a Hall table and a bias behind the ADC's zero-order hold): held or not, the
+    same run to rounding, for a single run and a batch."""
+    import gflow.plan
+    from gflow.sweep import sweep
+    rig = os.path.join(os.path.dirname(__file__), "..", "diagrams", "maglev_pid_rig.yaml")
+    settings = {"solver": "rk23", "rtol": 1e-6, "atol": 1e-9, "stop": 0.5}
+    held = gflow.load(rig, settings=settings)
+    assert {held.system.plan.checked.atoms[i].info.name for i in held.system.plan.inherited} == {"beam/calib", "beam/rest"}
+    grid = {"pid.kp": "1,2"}
+    runs = [held.run(), sweep(rig, grid=grid, metrics=["beam.y"], settings=settings)]
+    monkeypatch.setattr(gflow.plan, "inherited_rates", lambda plan: {})
+    every = gflow.load(rig, settings=settings)
+    assert not every.system.plan.inherited
+    again = [every.run(), sweep(rig, grid=grid, metrics=["beam.y"], settings=settings)]
+    np.testing.assert_allclose(runs[0]["beam.y"], again[0]["beam.y"], rtol=0, atol=1e-12)
+    assert runs[0].stats.steps == again[0].stats.steps
+    assert runs[1].reports[0].batched and len(runs[1].ok) == 2 and runs[1].metrics
+    for c in runs[1].metrics:
+        np.testing.assert_allclose(runs[1].column(c), again[1].column(c), rtol=1e-12, atol=1e-15)
+
+
+def test_a_block_that_reads_time_is_not_held(tmp_path, monkeypatch):
+    """A stateless block whose output reads t itself (reads_time) is evaluated at every point
+    even behind a zero-order hold: u t grows between the hits."""
+
+    class Ramped(Block):
+        """Test only: y = u t."""
+        type_name = "test_ramped"
+        inputs = (blocks.math.Gain.inputs[0],)
+        outputs = (blocks.math.Gain.outputs[0],)
+        reads_time = True
+
+        def output(self, t, x, u, p):
+            return u[0] * t
+
+    monkeypatch.setitem(REGISTRY, "test_ramped", Ramped)
+    m = model(tmp_path, """\
+        gflow: 1
+        simulation: {stop: 0.1, solver: rk4, step: 0.001, output_step: 0.001}
+        blocks:
+          c: {type: constant, value: 3.0}
+          h: {type: zero_order_hold, sample_time: 0.01}
+          r: {type: test_ramped}
+        wires: [c -> h, h -> r]
+        """)
+    assert not m.system.plan.inherited
+    r = m.run()
+    np.testing.assert_allclose(r["r.y"], 3.0 * r.t, rtol=0, atol=1e-12)

@@ -300,6 +300,20 @@ def test_feedthrough_flag_is_honest(tname, raw):
 
 
 @pytest.mark.parametrize("tname,raw", variants(RUNNABLE))
+def test_a_stateless_block_that_does_not_say_reads_time_ignores_t(tname, raw):
+    """Fed only by sampled signals, such a block is computed at the hits and held (plan.inherited):
+    its output must then depend on its inputs alone, or the block must declare reads_time."""
+    info = instance(tname, raw)
+    blk, p = info.block, info.params
+    if info.timing is not None or info.n_states or info.n_modes or not info.inputs or not info.outputs \
+            or blk.reads_time:
+        return
+    u = _inputs(info, True)
+    ys = [blk.output(t, None, u, p) for t in (0.0, 0.37, 1.9, 123.4)]
+    assert all(_same(ys[0], y) for y in ys[1:]), f"{tname}'s output changes with t alone: declare reads_time = True"
+
+
+@pytest.mark.parametrize("tname,raw", variants(RUNNABLE))
 def test_block_runs_a_batch_of_variants(tname, raw):
     """The same methods on states (n, B) and signals (B,) give each variant's own result."""
     info = instance(tname, raw)  # raw None: no EXAMPLES entry, a failure
