@@ -490,9 +490,11 @@ class TransportDelay(Block):
     The output reads only the past, so the block has no direct feedthrough and a delay breaks
     an algebraic loop. Where the delay is shorter than a step, t - delay lies past the last
     recorded point and the output holds that point: choose max_step (or step) at most the
-    delay for an exact delay. A jump of a source comes out as a jump, `delay` later (the engine
-    records both sides of it and lands a step on its echo); a jump the solver did not know of
-    comes out spread over the step that crossed it. The buffer must hold delay / step points
+    delay for an exact delay. A jump of a source or of a sampled signal (at a sample hit: a
+    digital controller's output) comes out as a jump, `delay` later (the engine records both
+    sides of it and lands a step on its echo); a jump the solver does not know of (a switch
+    inside a step, a comparison on a continuous signal) comes out spread over the step that
+    crossed it. The buffer must hold delay / step points
     (with rk4 at 1e-4 s a 50 ms delay needs 500): when the history no longer reaches back to
     t - delay the run stops with an error saying how large to make it.
     Use it for dead time in a plant (a conveyor, a pipe) or for the latency of a link.

@@ -12,7 +12,8 @@ How to add a block type (one class in one module of blocks/):
 4. Declare the state: `n_states` (an int or a method of p) and the timing: continuous
    (`sample_time = None`, the default, unless the block has a `sample_time` parameter),
    a sample time in seconds, or `MAJOR` (updated once per accepted solver step; at a source's
-   breakpoint twice: with the left limit the step's stages saw, then with the value from it on).
+   breakpoint and at a sample hit twice: with the left limit the step's stages saw, then with
+   the value from it on).
    Continuous blocks' states are integrated (`derivative`); sampled and MAJOR blocks'
    states are replaced by `update` at their hits.
 5. Declare `direct_feedthrough` (a bool or a method of p): True when `output` reads `u`.

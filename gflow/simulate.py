@@ -135,7 +135,9 @@ def collect_breakpoints(system: CompiledSystem, t0: float, tf: float) -> list[fl
     """The sources' discontinuities in (t0, tf), and their echoes through transport delays.
 
     A delay repeats every jump of its input `delay` later, and its own start (its output
-    leaves `initial` at t0 + delay): those instants are landed on too, a few delays deep.
+    leaves `initial` at t0 + delay): those instants are landed on too, a few delays deep. The
+    jumps are the sources' breakpoints and the sample hits (a held signal jumps there), up
+    to MAX_ECHOED_HITS of them.
     """
     pts = set()
     delays = []
@@ -147,7 +149,8 @@ def collect_breakpoints(system: CompiledSystem, t0: float, tf: float) -> list[fl
         if d is not None:
             delays.extend(float(v) for v in np.ravel(d))
     if delays:
-        seeds = sorted(pts | {float(t0)})
+        hits = _hit_times(system.plan.rates, t0, tf)
+        seeds = sorted(pts | {float(t0)} | set(hits))
         for d in set(delays):
             for tb in seeds:
                 te = tb
@@ -157,6 +160,23 @@ def collect_breakpoints(system: CompiledSystem, t0: float, tf: float) -> list[fl
                         break
                     pts.add(te)
     return sorted(pts)
+
+
+MAX_ECHOED_HITS = 100_000  # sample hits whose echoes through delays are landed on (a long run: none)
+
+
+def _hit_times(rates, t0: float, tf: float) -> list[float]:
+    """The sample hits in (t0, tf) of every rate, or [] when there are more than MAX_ECHOED_HITS."""
+    if not rates or sum((tf - t0) / T + 1 for T, _ in rates) > MAX_ECHOED_HITS:
+        return []
+    out = []
+    for T, off in rates:
+        k = max(0, math.ceil((t0 - off) / T))
+        while off + k * T < tf:
+            if off + k * T > t0:
+                out.append(off + k * T)
+            k += 1
+    return out
 
 
 def _echo(tb: float, d: float) -> float:
@@ -330,15 +350,16 @@ class Simulation:
                         if not started:
                             system.init(t, x)
                         due = clock.due(t) if has_rates else None
+                        if major_update and started and (t_cap < t or due):
+                            # at a breakpoint or a sample hit, MAJOR state records the left limit, as the
+                            # step's stages saw it, then (below) the value from t on: a delay's history
+                            # keeps both sides of the jump
+                            major_update(t_cap if t_cap < t else _before(t), x)
                         if due:
                             system.hit(due)(t, x)
                             stats.sample_hits += 1
                             changed = True
                         if major_update:
-                            # at a breakpoint, MAJOR state records the left limit, as the step's stages did,
-                            # then the value from the breakpoint on (a delay's history keeps both: the jump)
-                            if t_cap < t:
-                                major_update(t_cap, x)
                             major_update(t, x)
                             changed = True
                         if mode_update is not None:

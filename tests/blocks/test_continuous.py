@@ -309,6 +309,23 @@ def test_transport_delay_of_a_sine_is_the_shifted_sine():
     np.testing.assert_allclose(r["d.y"], want, rtol=0, atol=1e-12)
 
 
+def test_a_delayed_sampled_signal_keeps_its_jumps():
+    """A digital controller's output delayed (a zero-order hold's staircase, 3 ms later), rk45:
+    both sides of each hit's jump are recorded and a step lands on each echo, so the delayed
+    staircase is exact, without a rejected step (spread over the step before each hit, it was
+    0.25 off and cost 26 rejected steps)."""
+    r = run(diagram("""
+        w: {type: sine, frequency: 5.0}
+        h: {type: zero_order_hold, sample_time: 0.01}
+        d: {type: transport_delay, delay: 0.003}
+        p: {type: transfer_function, num: [1.0], den: [0.01, 1.0]}
+    """, "- w -> h\n- h -> d\n- d -> p", stop=0.1, solver="rk45", rtol=1e-6, atol=1e-9, output_step=5e-4))
+    t = r.t
+    held = np.sin(2 * np.pi * 5 * np.floor((t - 0.003) / 0.01 + 1e-9) * 0.01)
+    np.testing.assert_allclose(r["d.y"], np.where(t >= 0.003 - 1e-12, held, 0.0), rtol=0, atol=1e-12)
+    assert r.stats.rejected == 0
+
+
 def test_transport_delay_interpolates_between_adaptive_steps():
     """Between recorded points the output is linear: its error is at most h^2/8 max|u''| for steps of h."""
     h = 0.01

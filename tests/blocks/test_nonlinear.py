@@ -85,6 +85,19 @@ def test_rate_limiter_turns_a_step_into_a_ramp_of_the_rising_rate(sim):
     np.testing.assert_allclose(y, np.clip(2 * (t - 0.3), 0, 1), atol=1e-12)
 
 
+@pytest.mark.parametrize("sim", [VARYING, {"solver": "rk4", "step": 0.004, "output_step": 0.001}])
+def test_rate_limiter_behind_a_zero_order_hold_ramps_from_the_hit(sim):
+    """The held input jumps at the hit at 0.01 s: the limiter's state records the left limit there
+    too, so the ramp starts at the hit (recording only the value after the hit let the output jump
+    by the slope times the step before it: 0.05 with rk45's steps, 0.01 with rk4's)."""
+    r = run(diagram("""
+        s:  {type: step, final: 1.0, t_step: 0.005}
+        h:  {type: zero_order_hold, sample_time: 0.01}
+        rl: {type: rate_limiter, rising: 10.0, falling: -10.0}
+    """, "- s -> h\n- h -> rl", stop=0.3, **sim))
+    np.testing.assert_allclose(r["rl.y"], np.clip(10 * (r.t - 0.01), 0, 1), rtol=0, atol=1e-12)
+
+
 def test_rate_limiter_step_down_falls_at_falling():
     r = limited("{type: step, t_step: 0.3, initial: 1, final: -1}", 1, -4, **VARYING)
     t, y = r.t, r["rl.y"]
