@@ -597,8 +597,9 @@ def _stuck(stats: RunStats, t: float, h: float, span: float) -> SolverError:
 
 
 def _locate_switch(check, tab, t0: float, x0, t1: float, x1, K, f1, tol: float) -> float:
-    """The earliest time found in the step t0 -> t1 at which check (a mode would change) holds on the
-    step's dense output, by bisection to SWITCH_RESOLUTION of the step: a time just past the switch."""
+    """A time just past a switch inside the step t0 -> t1: where check (a mode would change) turns
+    true on the step's dense output (false at t0, true at t1), bisected to SWITCH_RESOLUTION of
+    the step. Of several switches inside one step it finds one, usually the first."""
     lo, hi = t0, t1
     res = max(tol, SWITCH_RESOLUTION * (t1 - t0))
     while hi - lo > res:
