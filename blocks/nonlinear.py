@@ -260,6 +260,9 @@ class Relay(Block):
     n_states = 1  # 1.0 on, 0.0 off
     sample_time = MAJOR
 
+    def switches(self, p):
+        return True  # the output jumps where u crosses a point, inside a step
+
     def validate(self, p):
         if np.any(np.asarray(p.off_point) > np.asarray(p.on_point)):
             yield ("off_point", f"off_point ({p.off_point:g}) is above on_point ({p.on_point:g})",

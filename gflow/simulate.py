@@ -222,16 +222,15 @@ _EVENTS = object()  # Simulation command: process the events at the current time
 
 def switching_blocks(plan) -> list[str]:
     """'name (type)' of the blocks that may switch inside a solver step: Block.switches, and fed
-    by a signal that changes inside steps (a switch fed only by sampled blocks waits for a hit)."""
+    by a signal that changes inside steps. A switch that is sampled, or fed only by sampled
+    blocks (directly or through blocks that inherit their rates: plan.inherited), waits for a
+    hit; one fed by a block updated once a step (MAJOR) does not, as a delay's or a rate
+    limiter's output moves inside the step."""
     atoms = plan.checked.atoms
-    held: set[int] = set()  # outputs constant over every step: sampled or MAJOR, or fed by held ones only
-    for i in plan.order:
-        info, drivers = atoms[i].info, atoms[i].drivers
-        if plan.kind(i) != "continuous" or (drivers and i not in plan.x_slices
-                                             and all(d is not None and d[0] in held for d in drivers)):
-            held.add(i)
+    held = {i for i in range(len(atoms)) if plan.kind(i) == "discrete"} | set(plan.inherited)
     return [f"{a.info.name} ({a.info.block.type_name})" for i, a in enumerate(atoms)
-            if i not in held and a.info.block.switches(a.info.params)]
+            if i not in held and a.info.block.switches(a.info.params)
+            and not (a.drivers and all(d is not None and d[0] in held for d in a.drivers))]
 
 
 class Simulation:

@@ -603,6 +603,31 @@ def test_a_run_stuck_on_a_switch_stops_saying_where_and_how_to_go_on(tmp_path):
     np.testing.assert_allclose(r["x.y"], np.maximum(0.1 - r.t, 0.0), rtol=0, atol=1e-6)
 
 
+def test_a_relay_without_hysteresis_sliding_is_stuck_and_named(tmp_path):
+    """x' = -relay(x) with on_point = off_point = 0: the relay's output jumps inside steps (it is
+    updated once a step, but its output reads u), so it is named, and the run stops."""
+    r = model(tmp_path, """\
+        gflow: 1
+        simulation: {stop: 1.0, solver: rk45, rtol: 1.0e-6, atol: 1.0e-9}
+        blocks:
+          r: {type: relay, on_point: 0.0, off_point: 0.0, on_value: -1.0, off_value: 1.0}
+          x: {type: integrator, x0: 0.1}
+        wires: [x -> r, r -> x]
+        """).run()
+    assert r.error is not None and r.error.code == "E311" and "r (relay)" in str(r.error)
+    np.testing.assert_allclose(r["x.y"], np.maximum(0.1 - r.t, 0.0), rtol=0, atol=1e-6)
+
+
+def test_a_switch_behind_a_block_updated_once_a_step_is_named(tmp_path):
+    """A delay's output moves inside a step (it reads its history at t - delay): a sign behind it
+    switches inside steps, though the delay is updated once a step."""
+    from gflow.simulate import switching_blocks
+    text = SLIDE.format(stop=0.2).replace(
+        "wires: [x -> s, s -> g, g -> x]",
+        "  d: {type: transport_delay, delay: 0.01}\nwires: [x -> d, d -> s, s -> g, g -> x]")
+    assert switching_blocks(model(tmp_path, text).system.plan) == ["s (sign)"]
+
+
 def test_small_steps_that_did_not_collapse_are_not_stuck(tmp_path, monkeypatch):
     """A stiff loop (x' = 1e4 (sign(sin 2 pi t) - x)) steps at its stability limit, every step
     shorter than TINY_STEP of the span here: its steps are all alike, not collapsed from longer
