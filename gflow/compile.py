@@ -14,6 +14,7 @@ arrives unpacked into floats q0, q1, ... and the derivatives leave as one array.
 
 from __future__ import annotations
 
+import ast
 import math
 import re
 from dataclasses import dataclass
@@ -115,6 +116,7 @@ class _Gen:
         self.atoms = plan.checked.atoms
         self.held_index = held_index
         self.kernels = kernels or {}
+        self.rows = False  # a batch: kernels read the state as rows of arrays (see _function)
 
     def kernel_names(self, i: int) -> dict[str, str]:
         """Block i's kernel names -> the generated function's locals."""
@@ -219,13 +221,15 @@ _VIEW = re.compile(r"\bxs(\d+)\b")
 _FLOAT = re.compile(r"\bq(\d+)\b")
 
 
-def _function(name: str, args: str, body: list[str], x_slices: dict | None = None, n_x: int = 0) -> str:
+def _function(name: str, args: str, body: list[str], x_slices: dict | None = None, n_x: int = 0,
+              rows: bool = False) -> str:
     """A generated function; the state views it uses (xs<i> = x[a:b]) are taken once at its top,
-    and, when kernels read the state as floats (q<k>), the state is unpacked there too."""
+    and, when kernels read the state (q<k>), the state is unpacked there too: as floats, or for a
+    batch (rows) as the rows of x, one array over the variants each."""
     used = sorted({int(m) for line in body for m in _VIEW.findall(line)})
     views = [f"xs{i} = x[{x_slices[i][0]}:{x_slices[i][1]}]" for i in used] if x_slices else []
     if any(_FLOAT.search(line) for line in body):
-        views.append("".join(f"q{k}, " for k in range(n_x)) + "= x.tolist()")
+        views.append("".join(f"q{k}, " for k in range(n_x)) + ("= x" if rows else "= x.tolist()"))
     return f"def {name}({args}):\n" + "".join(f"    {line}\n" for line in (views + body or ["pass"]))
 
 
@@ -242,6 +246,27 @@ def _float_function(name: str, body: list[str], x_slices: dict, n_x: int) -> str
         head.append("x = array((" + "".join(f"q{k}, " for k in range(n_x)) + "), float)")
         head += [f"xs{i} = x[{x_slices[i][0]}:{x_slices[i][1]}]" for i in used]
     return f"def {name}({args}):\n" + "".join(f"    {line}\n" for line in head + body)
+
+
+_SCALAR_NAMES = {"t", "INF", "NAN"}
+
+
+def array_safe(k: Kernel) -> bool:
+    """Whether a kernel's statements also compute element-wise on arrays (a batch's signals): only
+    arithmetic on the signals; a conditional, a boolean operator or a call only of t and literals
+    (`a if t >= 1.0 else b`, `sin(6.28 * t)`), since on arrays those would need numpy's forms."""
+    def scalar_only(node) -> bool:
+        return all(n.id in _SCALAR_NAMES for n in ast.walk(node) if isinstance(n, ast.Name))
+    for line in k.output + k.derivative:
+        for node in ast.walk(ast.parse(line)):
+            if isinstance(node, ast.IfExp) and not scalar_only(node.test):
+                return False
+            if isinstance(node, ast.BoolOp) and not scalar_only(node):
+                return False
+            if isinstance(node, ast.Call) and not all(scalar_only(a) for a in node.args) or \
+                    isinstance(node, ast.Call) and node.keywords:
+                return False
+    return True
 
 
 def block_kernels(plan: ExecutionPlan, params: dict[int, Params]) -> dict[int, Kernel]:
@@ -298,7 +323,11 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
     ns["Z"], ns["H"] = Z, H
     ns["M"], ns["any_ne"] = _initial_m(plan), _any_ne
     P = {i: ns[f"P{i}"] for i in range(len(atoms))}
-    gen = _Gen(plan, held_index, block_kernels(plan, P) if fused else None)
+    kernels = block_kernels(plan, P)
+    if not fused:  # a batch: the kernels of blocks not swept that compute on arrays as they stand
+        kernels = {i: k for i, k in kernels.items() if i not in plan.m_slices and array_safe(k)}
+    gen = _Gen(plan, held_index, kernels)
+    gen.rows = not fused
     sig_of = plan.checked.signals
     log_names = list(plan.checked.log)
     log_atoms = [sig_of[n][0] for n in log_names]
@@ -317,16 +346,20 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
         body.append("dx = empty_like(x)")
         for i in cont:
             a, b = plan.x_slices[i]
-            body.append(f"dx[{a}:{b}] = {gen.derivative_call(i)}")
+            if i in gen.kernels:  # rows of arrays (or numbers, broadcast)
+                body.extend(gen.derivative(i))
+                body.extend(f"dx[{k}] = d{k}" for k in range(a, b))
+            else:
+                body.append(f"dx[{a}:{b}] = {gen.derivative_call(i)}")
         body.append("return dx")
     n_x = plan.n_x
-    src = {"rhs": _function("rhs", "t, x", body, plan.x_slices, n_x)}
+    src = {"rhs": _function("rhs", "t, x", body, plan.x_slices, n_x, gen.rows)}
     if fused and 0 < n_x <= FLOAT_STEP_STATES:
         # the same right-hand side on floats in and out, for the float step (float_step below)
         src["rhs_floats"] = _float_function("rhs_floats", floats_body, plan.x_slices, n_x)
 
     need = gen.closure(log_atoms, set())
-    src["signals"] = _function("signals", "t, x", gen.outputs(need, set()) + [log_tuple], plan.x_slices, n_x)
+    src["signals"] = _function("signals", "t, x", gen.outputs(need, set()) + [log_tuple], plan.x_slices, n_x, gen.rows)
 
     need = gen.closure(gen.driver_atoms(plan.major), set())
     body = gen.outputs(need, set())
@@ -334,7 +367,7 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
         if i in plan.z_slices:
             a, b = plan.z_slices[i]
             body.append(f"Z[{a}:{b}] = U{i}(t, Z[{a}:{b}], {gen.inputs_arg(i)}, P{i})")
-    src["major_update"] = _function("major_update", "t, x", body, plan.x_slices, n_x)
+    src["major_update"] = _function("major_update", "t, x", body, plan.x_slices, n_x, gen.rows)
 
     modal = sorted(plan.m_slices)
     if modal:
@@ -355,11 +388,11 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
                 body += [f"m = MU{i}(t, xs{i}, {gen.inputs_arg(i)}, P{i})"]
                 body += ([f"if any_ne(m, M[{a}:{b}]):", f"    M[{a}:{b}] = m", "    changed = True"] if setting
                          else [f"if any_ne(m, M[{a}:{b}]):", "    return True"])
-            src[name] = _function(name, "t, x", body + ["return changed"], plan.x_slices, n_x)
+            src[name] = _function(name, "t, x", body + ["return changed"], plan.x_slices, n_x, gen.rows)
 
     every = set(range(len(atoms)))
     fresh = {i for i in every if plan.kind(i) == "discrete" or i in plan.inherited}
-    src["init"] = _function("init", "t, x", gen.outputs(every, fresh) + [log_tuple], plan.x_slices, n_x)
+    src["init"] = _function("init", "t, x", gen.outputs(every, fresh) + [log_tuple], plan.x_slices, n_x, gen.rows)
 
     fns = {}
     for name, code in src.items():
@@ -393,7 +426,7 @@ def _build_hit(sys: CompiledSystem, rates: frozenset) -> Callable:
                 body.append(f"Z[{a}:{b}] = U{i}(t, Z[{a}:{b}], {gen.inputs_arg(i)}, P{i})")
     body.append(sys._log_tuple)  # type: ignore[attr-defined]
     key = "hit_" + "_".join(str(plan.rates.index(r)) for r in sorted(rates))
-    code = _function(key, "t, x", body, plan.x_slices, plan.n_x)
+    code = _function(key, "t, x", body, plan.x_slices, plan.n_x, gen.rows)
     sys.source[key] = code
     exec(compile(code, f"<gflow plan: {key}>", "exec"), sys._namespace)
     return sys._namespace[key]

@@ -14,6 +14,7 @@ from gflow.simulate import simulate
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 DIAGRAMS = sorted(glob.glob(os.path.join(ROOT, "diagrams", "*.yaml")))
+MAGLEV = os.path.join(ROOT, "diagrams", "maglev_pid.yaml")
 
 
 def both(path: str):
@@ -154,3 +155,28 @@ def test_no_float_step_where_it_does_not_apply():
     assert model.system.float_step(SOLVERS["rk45"], 1e-6, 0.0) is None            # atol 0: a division by 0
     batch = compile_plan(model.plan, fused=False)
     assert batch.float_step(SOLVERS["rk45"], 1e-6, 1e-9) is None                  # a batch keeps arrays
+
+
+def test_a_batch_fuses_the_kernels_that_compute_on_arrays_as_they_stand():
+    """A sweep of the PID's gains: the step source (a conditional on t only), the sum and the beam's
+    transfer function are fused into the batch's functions as arithmetic on rows of arrays; the
+    saturation (a conditional on its input) and the swept PID are called (tests/test_batch.py checks
+    that batched runs equal the variants alone)."""
+    from gflow.batch import declared_values, make_batch, prepare_variant, resolve_targets
+    from gflow.compile import array_safe
+    m = gflow.load(MAGLEV)
+    info = {a.info.name: a.info for a in m.plan.checked.atoms}
+    safe = {n: array_safe(info[n].block.kernel(info[n].params)) for n in ("ref", "err", "beam", "sat", "pid")}
+    assert safe == {"ref": True, "err": True, "beam": True, "sat": False, "pid": True}
+    keys = ["pid.kp", "pid.kd"]
+    targets = resolve_targets(m.checked, keys)
+    base = {t.atom: declared_values(m.checked, t.atom) for t in targets}
+    group = [prepare_variant(m.checked, targets, k, {"pid.kp": kp, "pid.kd": 0.022}, base, m.settings.stop)
+             for k, kp in enumerate((3.0, 6.55, 9.0))]
+    batch, plan = make_batch(m.checked, group)
+    idx = {a.info.name: i for i, a in enumerate(plan.checked.atoms)}
+    rhs = batch.source["rhs"]
+    for name in ("ref", "err", "beam"):
+        assert f"# K{idx[name]} " in rhs, name
+    assert f"O{idx['sat']}(" in rhs and f"D{idx['pid']}(" in rhs
+    assert "= x\n" in rhs  # the kernels read the state's rows
