@@ -278,8 +278,9 @@ class PID(Block):
 
 
 def u_fed(p) -> bool:
-    """Whether a continuous PID's output reads its input (otherwise output() gets u = None)."""
-    return p.kp != 0.0 or p.kd != 0.0
+    """Whether a continuous PID's output reads its input (otherwise output() gets u = None); from the
+    prepared flags, which a batch's variants share (their gains may differ)."""
+    return p.has_p or p.has_d
 
 
 TAU_FORM = ("tau_lead", "alpha", "tau_lag", "beta")

@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 
 from .block import MAJOR, Params
-from .kernel import HELPERS, Kernel, NotScalar, rename
+from .kernel import HELPERS, Kernel, NotScalar, array_literals, rename
 from .plan import ExecutionPlan
 
 
@@ -269,12 +269,14 @@ def array_safe(k: Kernel) -> bool:
     return True
 
 
-def block_kernels(plan: ExecutionPlan, params: dict[int, Params]) -> dict[int, Kernel]:
+def block_kernels(plan: ExecutionPlan, params: dict[int, Params], arrays: list | None = None) -> dict[int, Kernel]:
     """The kernels of the blocks that have one for these (scalar) parameters; the others are called.
 
     Kernels compute on floats: a block fed by a vector signal (a state_space with several
     outputs, or anything downstream of one) keeps its methods, as does a block whose state
-    is sampled or MAJOR (it lives in Z and its methods update it).
+    is sampled or MAJOR (it lives in Z and its methods update it). arrays (a batch): a swept
+    value becomes `LA[k]`, its place in arrays (kernel.array_literals); a kernel whose writing
+    needs one number where a variant has its own (a flag, a float()) is left out.
     """
     atoms = plan.checked.atoms
     vector = {i for i, a in enumerate(atoms) if a.info.block.vector_valued(params[i])}
@@ -290,7 +292,16 @@ def block_kernels(plan: ExecutionPlan, params: dict[int, Params]) -> dict[int, K
         if i in plan.z_slices or i in vector:
             continue
         try:
-            k = a.info.block.kernel(params[i])
+            if arrays is None:
+                k = a.info.block.kernel(params[i])
+            else:
+                n = len(arrays)
+                try:
+                    with array_literals(arrays):
+                        k = a.info.block.kernel(params[i])
+                except (ValueError, TypeError):  # a truth value or a float() of one value per variant
+                    del arrays[n:]
+                    k = None
         except NotScalar:
             k = None
         if k is not None:
@@ -323,9 +334,11 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
     ns["Z"], ns["H"] = Z, H
     ns["M"], ns["any_ne"] = _initial_m(plan), _any_ne
     P = {i: ns[f"P{i}"] for i in range(len(atoms))}
-    kernels = block_kernels(plan, P)
-    if not fused:  # a batch: the kernels of blocks not swept that compute on arrays as they stand
+    arrays: list = []  # a batch: the swept values its kernels read, LA[k]
+    kernels = block_kernels(plan, P, None if fused else arrays)
+    if not fused:  # a batch: the kernels that compute on arrays as they stand
         kernels = {i: k for i, k in kernels.items() if i not in plan.m_slices and array_safe(k)}
+    ns["LA"] = arrays
     gen = _Gen(plan, held_index, kernels)
     gen.rows = not fused
     sig_of = plan.checked.signals

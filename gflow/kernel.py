@@ -24,8 +24,11 @@ from __future__ import annotations
 
 import math
 import re
+from contextlib import contextmanager
 from dataclasses import dataclass
 from numbers import Real
+
+import numpy as np
 
 HELPERS = {"sin": math.sin, "cos": math.cos, "INF": math.inf, "NAN": math.nan}
 NAME = re.compile(r"\b(dx|nm|u|x|y|w|m)(\d+)\b")
@@ -44,11 +47,30 @@ class NotScalar(Exception):
     """A parameter is not one number (a batch of variants): the block runs through its methods."""
 
 
+_ARRAYS: list | None = None  # while a batch's kernels are written: the per-variant values lit() names
+
+
+@contextmanager
+def array_literals(table: list):
+    """While kernels are written for a batch, lit() of one value per variant (a 1-D float array)
+    appends it to table and writes `LA[k]`, its place there, instead of raising NotScalar."""
+    global _ARRAYS
+    before, _ARRAYS = _ARRAYS, table
+    try:
+        yield table
+    finally:
+        _ARRAYS = before
+
+
 def lit(v) -> str:
     """A number as Python source that evaluates to exactly that float (inf and nan by name)."""
     if isinstance(v, bool) or not isinstance(v, Real):
         try:
             if getattr(v, "ndim", 1) != 0:
+                a = np.asarray(v)
+                if _ARRAYS is not None and a.ndim == 1 and a.dtype.kind == "f":
+                    _ARRAYS.append(a)
+                    return f"LA[{len(_ARRAYS) - 1}]"
                 raise NotScalar(repr(v))
         except TypeError:
             raise NotScalar(repr(v)) from None

@@ -158,10 +158,10 @@ def test_no_float_step_where_it_does_not_apply():
 
 
 def test_a_batch_fuses_the_kernels_that_compute_on_arrays_as_they_stand():
-    """A sweep of the PID's gains: the step source (a conditional on t only), the sum and the beam's
-    transfer function are fused into the batch's functions as arithmetic on rows of arrays; the
-    saturation (a conditional on its input) and the swept PID are called (tests/test_batch.py checks
-    that batched runs equal the variants alone)."""
+    """A sweep of the PID's gains: the step source (a conditional on t only), the sum, the beam's
+    transfer function and the PID, its swept kp as LA[0] (one value per variant), are fused into
+    the batch's functions as arithmetic on rows of arrays; the saturation (a conditional on its
+    input) is called (tests/test_batch.py checks that batched runs equal the variants alone)."""
     from gflow.batch import declared_values, make_batch, prepare_variant, resolve_targets
     from gflow.compile import array_safe
     m = gflow.load(MAGLEV)
@@ -176,7 +176,8 @@ def test_a_batch_fuses_the_kernels_that_compute_on_arrays_as_they_stand():
     batch, plan = make_batch(m.checked, group)
     idx = {a.info.name: i for i, a in enumerate(plan.checked.atoms)}
     rhs = batch.source["rhs"]
-    for name in ("ref", "err", "beam"):
+    for name in ("ref", "err", "beam", "pid"):
         assert f"# K{idx[name]} " in rhs, name
-    assert f"O{idx['sat']}(" in rhs and f"D{idx['pid']}(" in rhs
+    assert f"O{idx['sat']}(" in rhs and "LA[0] * " in batch.source["init"]
+    np.testing.assert_array_equal(batch._namespace["LA"][0], [3.0, 6.55, 9.0])
     assert "= x\n" in rhs  # the kernels read the state's rows
