@@ -13,7 +13,8 @@ Names a kernel may use: `t` (time), `u0, u1, ...` (inputs), `x0, x1, ...` (its s
 `derivative` assigns), `w0, w1, ...` (its temporaries), `m0, m1, ...` (its modes, held over
 the step: see Block.n_modes), `nm0, nm1, ...` (the modes from here on, which `modes` assigns),
 and the helpers of HELPERS.
-Parameter values enter as literals written by `lit`. The arithmetic is limited to what
+Parameter values enter as literals written by `lit` (in a batch, a value that differs
+between variants enters as `LA[k]`, an array over them: see array_literals). The arithmetic is limited to what
 cannot raise on floats where numpy would return inf or nan: +, -, *, division by a non-zero
 literal, comparisons and conditional expressions (no `/` by a signal, no `**`, no `math.exp`).
 NaN must propagate as it does through the numpy methods (write `a if a > b else b`, whose
