@@ -17,6 +17,7 @@ from __future__ import annotations
 import ast
 import math
 import re
+from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import Callable
 
@@ -111,12 +112,13 @@ def _initial_x(plan: ExecutionPlan) -> np.ndarray:
 class _Gen:
     """Emits the code of one evaluation mode of the plan."""
 
-    def __init__(self, plan: ExecutionPlan, held_index: dict, kernels: dict[int, Kernel] | None = None):
+    def __init__(self, plan: ExecutionPlan, held_index: dict, kernels: dict[int, Kernel] | None = None,
+                 rows: bool = False):
         self.plan = plan
         self.atoms = plan.checked.atoms
         self.held_index = held_index
         self.kernels = kernels or {}
-        self.rows = False  # a batch: kernels read the state as rows of arrays (see _function)
+        self.rows = rows  # a batch: kernels read the state as rows of arrays (see _function)
 
     def kernel_names(self, i: int) -> dict[str, str]:
         """Block i's kernel names -> the generated function's locals."""
@@ -291,18 +293,16 @@ def block_kernels(plan: ExecutionPlan, params: dict[int, Params], arrays: list |
     for i, a in enumerate(atoms):
         if i in plan.z_slices or i in vector:
             continue
+        n = len(arrays or ())
         try:
-            if arrays is None:
+            with array_literals(arrays) if arrays is not None else nullcontext():
                 k = a.info.block.kernel(params[i])
-            else:
-                n = len(arrays)
-                try:
-                    with array_literals(arrays):
-                        k = a.info.block.kernel(params[i])
-                except (ValueError, TypeError):  # a truth value or a float() of one value per variant
-                    del arrays[n:]
-                    k = None
         except NotScalar:
+            k = None
+        except (ValueError, TypeError):  # a batch: a truth value or a float() of one value per variant
+            if arrays is None:
+                raise
+            del arrays[n:]
             k = None
         if k is not None:
             out[i] = k
@@ -339,8 +339,7 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
     if not fused:  # a batch: the kernels that compute on arrays as they stand
         kernels = {i: k for i, k in kernels.items() if i not in plan.m_slices and array_safe(k)}
     ns["LA"] = arrays
-    gen = _Gen(plan, held_index, kernels)
-    gen.rows = not fused
+    gen = _Gen(plan, held_index, kernels, rows=not fused)
     sig_of = plan.checked.signals
     log_names = list(plan.checked.log)
     log_atoms = [sig_of[n][0] for n in log_names]

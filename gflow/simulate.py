@@ -307,6 +307,7 @@ class Simulation:
         mode_update = system.mode_update  # None without modes
         # variable-step solvers end a step where a mode switches inside it (Simulink's zero-crossing location)
         mode_check = system.mode_check if tab.adaptive else None
+        slope_in_K = tab.fsal or tab.P is not None  # f at a step's end: its last stage, or unused (own interpolant)
         mode_changed = False  # the modes changed at the start of the step ahead
         modes_checked = False  # mode_check found no switch at the end of the step just taken
         clock = _Clock(plan.rates, t0, tol)
@@ -455,7 +456,7 @@ class Simulation:
                     elif mode_check is not None:
                         # a mode switched inside the step: end the step just past the switch, on the
                         # dense output (unless the trajectory slides along the switching surface)
-                        f_new = K[-1] if tab.fsal or tab.P is not None else rhs(min(t_new, t_cap), x_new)
+                        f_new = K[-1] if slope_in_K else rhs(min(t_full, t_cap), x_full)
                         t_sw = _locate_switch(mode_check, tab, t, x, t_new, x_new, K, f_new, tol)
                         if t_sw < t_new - tol and not (mode_changed and t_sw - t < SLIDING_SHARE * h_try):
                             t_new, x_new = t_sw, dense_output(tab, t, x, t_full, x_full, K, f_new, t_sw)
@@ -463,7 +464,7 @@ class Simulation:
                     # dense output inside the step (variable-step solvers)
                     if ko < n_out and out_time(ko) < t_new - tol:
                         if f_new is None:
-                            f_new = K[-1] if tab.fsal or tab.P is not None else rhs(min(t_new, t_cap), x_new)
+                            f_new = K[-1] if slope_in_K else rhs(min(t_full, t_cap), x_full)
                         while ko < n_out and out_time(ko) < t_new - tol:
                             to = out_time(ko)
                             xi = dense_output(tab, t, x, t_full, x_full, K, f_new, to)
