@@ -167,6 +167,19 @@ def _sliding_reference(kp, ki, kd, n, hi, r, stop, h):
     return np.array(ys)
 
 
+def _peak_per_integral_offset(kp, ki, kd, n):
+    """The largest |beam.y| the paper's unclipped PID loop (r = 0) gives from a unit offset of the
+    PID's integral state: states I, xf (derivative filter), z1, z2 (the beam's companion form)."""
+    import control
+    a = np.array([[0.0, 0.0, -ki * 337.5, 0.0],
+                  [0.0, -n, -n * 337.5, 0.0],
+                  [0.0, 0.0, 0.0, 1.0],
+                  [1.0, -kd * n, -(kp + kd * n) * 337.5 - 5994.0, -8.1]])
+    loop = control.ss(a, np.zeros((4, 1)), [[0.0, 0.0, 337.5, 0.0]], 0.0)
+    t = np.linspace(0.0, 1.0, 100001)
+    return np.max(np.abs(control.initial_response(loop, t, X0=[1.0, 0.0, 0.0, 0.0]).outputs))
+
+
 def test_clamping_slides_along_a_limit_without_chatter():
     """A setpoint the limited output cannot reach (0.1 mm needs 1.8 V; the limit is 1 V): the
     unclipped output slides along the limit while the beam settles. The clamp is a mode held over
@@ -191,9 +204,16 @@ def test_clamping_slides_along_a_limit_without_chatter():
     # held rather than end at each flip (which would take steps of 1e-9 of a step)
     assert clamped.stats.tiny_steps == 0 and clamped.stats.switches_located < 100
     ref = _sliding_reference(KP, KI, KD, 1.0e4, hi, 0.1, stop, 1e-5)
-    # a clamp takes effect up to one step late: an error of the order of ki e h in the integral
+    # The method's error: sliding, each step holds one mode over its whole length, so the
+    # integral leaves the sliding one by at most ki |e| h (e <= r = 0.1 on the way up, h the
+    # longest step taken); where the output leaves the limit, that offset of the integral
+    # decays through the linear loop, whose largest response of beam.y to a unit offset of
+    # the integral is peak_per_offset (python-control). Which step the offset is left by
+    # depends on rounding (3e-6 on one machine, 1.5e-4 on another, the same packages); the
+    # bound holds for any, with a margin of 1.2 for the reference's own O(1e-5) error.
     err = np.max(np.abs(clamped["beam.y"] - ref))
-    assert err < 2e-3 * np.max(np.abs(ref))
+    bound = 1.2 * _peak_per_integral_offset(KP, KI, KD, 1.0e4) * KI * 0.1 * clamped.stats.max_step_used
+    assert err < bound
     assert np.max(np.abs(runs["none"]["beam.y"] - ref)) > 20 * err  # the reference tells windup apart
 
 
