@@ -15,7 +15,7 @@ How a batch is made (and when it is not):
    is evaluated (outputs, derivatives, sample-hit updates) at random states at three times
    and compared, for its first, middle and last variant, with that variant compiled alone.
    A batch that disagrees (or raises) is run one variant after another instead, and the
-   sweep says so. (blocks.continuous.coef_dot is how the companion-form blocks take
+   sweep says so. (gflow.blocks.continuous.coef_dot is how the companion-form blocks take
    stacked polynomial coefficients; a state_space with stacked matrices is run alone.)
 4. Step-size control of adaptive solvers: one step sequence is shared by the batch and
    controlled by the worst variant's error norm, so every variant meets its tolerance; a

@@ -153,7 +153,7 @@ def _rows_for(tname: str, p) -> list:
         return [("frac", (k + " " if k != "1" or not len(p.zeros) else "") + (factors(p.zeros) if len(p.zeros) else ""),
                  factors(p.poles))]
     if tname == "lead_lag":
-        from blocks.control import LeadLag
+        from .blocks.control import LeadLag
         zs, ps = LeadLag.locations(p)
         return [("frac", f"{num(p.kc)} {factors(zs)}", factors(ps))]
     if tname == "integrator":

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-import blocks.continuous
-import blocks.math
+import gflow.blocks.continuous
+import gflow.blocks.math
 import gflow
 from gflow.block import MAJOR, REGISTRY, Block, Param
 from gflow.errors import BlockRuntimeError, SolverError
@@ -453,14 +453,14 @@ def test_an_unstable_loop_with_euler_stops_with_the_block_and_time(tmp_path):
 
 @pytest.mark.parametrize("solver", ["rk4", "rk45"])
 def test_a_block_that_raises_gives_block_t_u_and_x(tmp_path, monkeypatch, solver):
-    real = blocks.continuous.Integrator.derivative
+    real = gflow.blocks.continuous.Integrator.derivative
 
     def failing(self, t, x, u, p):
         if t > 0.5:
             raise ValueError("broken")
         return real(self, t, x, u, p)
-    monkeypatch.setattr(blocks.continuous.Integrator, "derivative", failing)
-    monkeypatch.setattr(blocks.continuous.Integrator, "kernel", lambda self, p: None)  # the method runs
+    monkeypatch.setattr(gflow.blocks.continuous.Integrator, "derivative", failing)
+    monkeypatch.setattr(gflow.blocks.continuous.Integrator, "kernel", lambda self, p: None)  # the method runs
     r = model(tmp_path, f"""\
         gflow: 1
         simulation: {{stop: 1.0, solver: {solver}, step: 0.1}}
@@ -484,8 +484,8 @@ def test_a_block_that_raises_gives_block_t_u_and_x(tmp_path, monkeypatch, solver
 def test_an_output_that_raises_is_named_too(tmp_path, monkeypatch):
     def failing(self, t, x, u, p):
         raise ZeroDivisionError("float division by zero")
-    monkeypatch.setattr(blocks.math.Gain, "output", failing)
-    monkeypatch.setattr(blocks.math.Gain, "kernel", lambda self, p: None)
+    monkeypatch.setattr(gflow.blocks.math.Gain, "output", failing)
+    monkeypatch.setattr(gflow.blocks.math.Gain, "kernel", lambda self, p: None)
     r = model(tmp_path, """\
         gflow: 1
         simulation: {stop: 1.0, solver: rk4, step: 0.1}
@@ -502,7 +502,7 @@ def test_an_output_that_raises_is_named_too(tmp_path, monkeypatch):
 def test_a_kernel_that_raises_is_named_like_a_method(tmp_path, monkeypatch):
     """A block's kernel is pasted into the generated code; an exception there still names the block."""
     from gflow.kernel import Kernel
-    monkeypatch.setattr(blocks.math.Gain, "kernel", lambda self, p: Kernel(output=("y0 = u0 / 0.0",)))
+    monkeypatch.setattr(gflow.blocks.math.Gain, "kernel", lambda self, p: Kernel(output=("y0 = u0 / 0.0",)))
     r = model(tmp_path, """\
         gflow: 1
         simulation: {stop: 1.0, solver: rk4, step: 0.1}
@@ -522,16 +522,16 @@ def test_a_blocks_modes_that_raise_are_named_too(tmp_path, monkeypatch, fused):
     """The mode update (a PID's clamp) is generated code too: a failure there names the block."""
     import dataclasses
 
-    import blocks.control
+    import gflow.blocks.control
     if fused:
-        real = blocks.control.PID.kernel
-        monkeypatch.setattr(blocks.control.PID, "kernel",
+        real = gflow.blocks.control.PID.kernel
+        monkeypatch.setattr(gflow.blocks.control.PID, "kernel",
                             lambda self, p: dataclasses.replace(real(self, p), modes=("nm0 = u0 / 0.0",)))
     else:
         def failing(self, t, x, u, p):
             raise ValueError("no mode")
-        monkeypatch.setattr(blocks.control.PID, "modes", failing)
-        monkeypatch.setattr(blocks.control.PID, "kernel", lambda self, p: None)
+        monkeypatch.setattr(gflow.blocks.control.PID, "modes", failing)
+        monkeypatch.setattr(gflow.blocks.control.PID, "kernel", lambda self, p: None)
     r = model(tmp_path, """\
         gflow: 1
         simulation: {stop: 1.0, solver: rk45}
@@ -757,8 +757,8 @@ def test_a_block_that_reads_time_is_not_held(tmp_path, monkeypatch):
     class Ramped(Block):
         """Test only: y = u t."""
         type_name = "test_ramped"
-        inputs = (blocks.math.Gain.inputs[0],)
-        outputs = (blocks.math.Gain.outputs[0],)
+        inputs = (gflow.blocks.math.Gain.inputs[0],)
+        outputs = (gflow.blocks.math.Gain.outputs[0],)
         reads_time = True
 
         def output(self, t, x, u, p):

@@ -191,7 +191,7 @@ def test_lookup_pchip_matches_scipy_and_extends_along_the_end_tangent():
 def test_pchip_slopes_match_scipy(y):
     from scipy.interpolate import PchipInterpolator
 
-    from blocks.nonlinear import pchip_slopes
+    from gflow.blocks.nonlinear import pchip_slopes
 
     x = np.array([0.0, 0.3, 1.0, 1.2, 3.0, 3.1])
     y = np.asarray(y, dtype=float)
