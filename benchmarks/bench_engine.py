@@ -79,6 +79,35 @@ def hand_rk4():
     return ys[-1]
 
 
+def hand_rk4_floats():
+    """The same RK4 loop on Python floats, no arrays: the fastest pure-Python baseline."""
+    x0 = x1 = x2 = x3 = 0.0
+    n = int(round(STOP / H))
+    every = int(round(DT_OUT / H))
+    h2, h6 = H / 2, H / 6
+    a1, a2, kdn = DEN[1], DEN[2], KD * N
+
+    def f(x0, x1, x2, x3):
+        e = 1.0 - NUM * x0
+        u = KP * e + KI * x2 + kdn * (e - x3)
+        u = -VMAX if u < -VMAX else VMAX if u > VMAX else u
+        return x1, u - a2 * x0 - a1 * x1, e, N * (e - x3)
+
+    y = 0.0
+    for k in range(n):
+        p0, p1, p2, p3 = f(x0, x1, x2, x3)
+        q0, q1, q2, q3 = f(x0 + h2 * p0, x1 + h2 * p1, x2 + h2 * p2, x3 + h2 * p3)
+        r0, r1, r2, r3 = f(x0 + h2 * q0, x1 + h2 * q1, x2 + h2 * q2, x3 + h2 * q3)
+        s0, s1, s2, s3 = f(x0 + H * r0, x1 + H * r1, x2 + H * r2, x3 + H * r3)
+        x0 += h6 * (p0 + 2 * q0 + 2 * r0 + s0)
+        x1 += h6 * (p1 + 2 * q1 + 2 * r1 + s1)
+        x2 += h6 * (p2 + 2 * q2 + 2 * r2 + s2)
+        x3 += h6 * (p3 + 2 * q3 + 2 * r3 + s3)
+        if (k + 1) % every == 0:
+            y = NUM * x0
+    return y
+
+
 def hand_solve_ivp(method: str = "RK45", rtol: float = RTOL, atol: float = ATOL):
     from scipy.integrate import solve_ivp
     t_eval = np.linspace(0.0, STOP, int(round(STOP / DT_OUT)) + 1)
@@ -233,6 +262,8 @@ def main(argv=None) -> int:
     t_h4, y_h4 = median_time(hand_rk4, r)
     rows.append(("(a) rk4, h = 1e-4 s", "gflow", t_g4, y_g4, f"{st4.steps} steps"))
     rows.append(("", "hand-written numpy RK4", t_h4, y_h4, ""))
+    t_f4, y_f4 = median_time(hand_rk4_floats, r)
+    rows.append(("", "hand-written RK4 on Python floats", t_f4, y_f4, ""))
     ps = pathsim_runner()
     if ps is not None:
         t_p4, y_p4 = median_time(ps, max(1, min(r, 3)))
@@ -276,6 +307,7 @@ def main(argv=None) -> int:
         print(f"{case:32s} {who:34s} {t:8.3f}s {y:10.6f}  {note}")
     print()
     print(f"(a) gflow / hand-written numpy RK4 = {t_g4 / t_h4:.2f}   (target <= 2)")
+    print(f"(a) gflow / hand-written float RK4 = {t_g4 / t_f4:.2f}   (the fastest pure-Python loop)")
     if ps is not None:
         print(f"(a) PathSim / gflow                = {t_p4 / t_g4:.2f}")
     print(f"(b) gflow / solve_ivp RK45         = {t_g45 / t_s45:.2f}   (target <= 2)")
