@@ -1,10 +1,13 @@
-"""The docs stay true: the block reference is the generator's output, and the README's
-diagrams exist and check."""
+"""The docs stay true: the block reference is the generator's output, the README's diagrams
+and links exist, and the figures its tour quotes are recomputed (the other docs' figures:
+tests/test_doc_figures.py)."""
 
 from __future__ import annotations
 
 import os
 import re
+
+import pytest
 
 from gflow.blockdoc import markdown_reference
 from gflow.library import load_library
@@ -63,3 +66,23 @@ def test_the_block_writing_example_runs_and_passes_its_own_checks(tmp_path):
         """)
     done = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
+
+
+def test_the_figures_the_readme_tour_quotes():
+    """The tour's comments: 5 ms of delay is past the PID loop's delay margin; the stick-slip
+    mass sticks where the spring can no longer beat the friction."""
+    import numpy as np
+    import gflow
+    from doc_sessions import agrees, figures
+    control = pytest.importorskip("control")
+    with open(os.path.join(ROOT, "README.md"), encoding="utf-8") as f:
+        readme = f.read()
+    delay_ms, = figures(readme, r"--set link.delay=0.005 --plot delay.png # NUM ms of latency: unstable")
+    g = control.tf([337.5], [1, 8.1, 5994])
+    pid = control.tf([6.55], [1]) + control.tf([149.36], [1, 0]) + control.tf([0.022e4, 0], [1, 1e4])
+    _, pm, _, wg = control.margin(pid * g)
+    assert float(delay_ms) / 1e3 > np.radians(pm) / wg
+    x_stuck, = figures(readme, r"# dry friction: the mass sticks at x = NUM m")
+    r = gflow.load(os.path.join(ROOT, "diagrams", "stick_slip.yaml")).run()
+    assert agrees(x_stuck, r["pos.y"][-1])
+    assert np.ptp(r["pos.y"][r.t > 8]) < 2 * 2.0 * 1e-4  # stuck: creeping below the 1e-4 m/s threshold for 2 s
