@@ -4,7 +4,7 @@ description: >
   The seed paper's PID loop without the +-12 V limit: plant 337.5/(s^2+8.1s+5994) (eq. 11),
   PID 6.55 + 149.36/s + 0.022 s (eq. 13) with a derivative filter n = 1e4 rad/s. This linear
   loop is the one whose step response reproduces the paper's simulated PID figures
-  (Ts = 0.7765 s with a 1 % band, Mp = 0.117 %); see docs/paper.md.
+  (Ts = 0.7765 s with a 1 % band, Mp = 0.116 %); see docs/paper.md.
 simulation:
   stop: 2.0
   solver: rk45
