@@ -1,7 +1,9 @@
-"""ODE solvers as data: Butcher tableaux and a Rosenbrock method, their steps, and step-size control.
+"""ODE solvers as data: Butcher tableaux (and a Rosenbrock method), their steps, dense output and step-size control.
 
 How to add a method: define one ButcherTableau constant (it checks itself) and add it to
-SOLVERS. Tests iterate SOLVERS: order conditions, convergence slope, step control.
+SOLVERS. Tests iterate SOLVERS: order conditions, convergence slope, step control. An
+embedded pair (b_err, err_order) makes it adaptive: StepController then controls its steps
+from the error estimate; without one, FixedStep steps it on its grid.
 
 What the simulation loop asks of a method (ButcherTableau and RosenbrockMethod both give it):
 name, order, err_order, adaptive, fsal, stepper(method) -> step(f, t, x, h, k1, t_cap) ->
@@ -15,9 +17,17 @@ run with those tolerances uses it).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from .rkcode import float_stepper_source, stepper_source
+from .rosenbrock import ROSENBROCK23, RosenbrockMethod
+
+__all__ = ["ButcherTableau", "RosenbrockMethod", "SOLVERS", "EULER", "HEUN", "RK4", "RK23", "RK45", "ROSENBROCK23",
+           "StepController", "FixedStep", "DenseStep", "ACCEPT", "REJECT", "FORCED", "SAFETY", "MIN_FACTOR",
+           "MAX_FACTOR", "rk_step", "stepper", "float_stepper_source", "error_norm", "step_factor", "dense_output",
+           "hermite"]
 
 # Step-size control (Hairer, Norsett & Wanner, Solving ODEs I, II.4; as scipy's rk.py)
 SAFETY = 0.9
@@ -169,167 +179,6 @@ RK45 = ButcherTableau(
         "Reference: Dormand & Prince, J. Comp. Appl. Math. 6 (1980) 19-26.")
 
 
-SQRT_EPS = math.sqrt(np.finfo(float).eps)  # relative increment of the difference quotients
-JAC_THRESHOLD = 1e-3  # |x_j| below which the increment stops shrinking: atol/rtol of the default tolerances
-
-
-@dataclass(frozen=True)
-class RosenbrockMethod:
-    """A linearly implicit (Rosenbrock / W-) method for stiff systems: Shampine's modified Rosenbrock triple.
-
-    One step from (t, y), F0 = f(t, y), with J ~ df/dx(t, y), T ~ df/dt(t, y) and W = I - h d J:
-
-        k1 = W^-1 (F0 + h d T)
-        F1 = f(t + h/2, y + h/2 k1)
-        k2 = W^-1 (F1 - k1) + k1
-        y_new = y + h k2                                          (order 2, L-stable)
-        F2 = f(t + h, y_new)                                      (FSAL: the next step's F0)
-        k3 = W^-1 (F2 - e32 (k2 - F1) - 2 (k1 - F0) + h d T)
-        error estimate h/6 (k1 - 2 k2 + k3)                       (against a 3rd-order result)
-        y(t + s h) = y + h [s (1 - s)/(1 - 2d) k1 + s (s - 2d)/(1 - 2d) k2]   (dense output)
-
-    with d = 1/(2 + sqrt 2), e32 = 6 + sqrt 2. The second-order result is a W-method: it keeps
-    its order with any approximation of J, which is therefore taken by forward differences,
-    one column per state (increment sqrt(eps) max(|x_j|, jac_threshold), jac_threshold =
-    atol/rtol of the run as MATLAB's numjac does), and T by a difference in t that never
-    passes t_cap (backward there). A batch (x of shape (n, B)) perturbs row j of every
-    column at once: J is (B, n, n).
-
-    The estimate is the paper's, unfiltered: on y' = lambda y it tends to 1.6 |y| as h lambda ->
-    -inf (the step's true error to 0), so a stiff transient is resolved as long as it is above
-    the tolerance. Shampine's filter W^-1 (estimate) (Hairer & Wanner II, IV.8 (8.20); scipy's
-    Radau) tracks that error within 0.74-1.14 for every real h lambda <= 0, but measured on
-    Robertson's kinetics it let the global error reach 10-190 times the tolerance (0.4 times
-    unfiltered), for 1.4-3.5 times fewer steps: not taken.
-
-    K = [F0, k1, k2, k3, F2]: weights, err_weights and P index it.
-    Reference: L. F. Shampine & M. W. Reichelt, The MATLAB ODE Suite, SIAM J. Sci. Comput. 18
-    (1997) 1-22, sec. 4.1 (MATLAB's ode23s and its interpolant ntrp23s).
-    """
-
-    name: str
-    d: float
-    e32: float
-    order: int = 2
-    err_order: int = 2
-    jac_threshold: float = JAC_THRESHOLD
-    doc: str = ""
-    fsal = True
-    adaptive = True
-    stages = 3  # linear solves (k1, k2, k3); the derivative evaluations: evals_per_step
-    P: np.ndarray = field(init=False, repr=False, compare=False)
-    weights: tuple = field(init=False, repr=False, compare=False)
-    err_weights: tuple = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self):
-        d = self.d
-        if not 0.0 < d < 0.5:
-            raise ValueError(f"{self.name}: d must lie in (0, 1/2); got {d}")
-        e = 1.0 / (1.0 - 2.0 * d)
-        # over K = [F0, k1, k2, k3, F2] (index in K, weight) as ButcherTableau's: x_new = x + h k2,
-        # error h/6 (k1 - 2 k2 + k3); P: one row per entry of K, the coefficients of s and s^2
-        object.__setattr__(self, "weights", ((2, 1.0),))
-        object.__setattr__(self, "err_weights", ((1, 1.0 / 6.0), (2, -1.0 / 3.0), (3, 1.0 / 6.0)))
-        object.__setattr__(self, "P", np.array([[0.0, 0.0], [e, -e], [-2.0 * d * e, e], [0.0, 0.0], [0.0, 0.0]]))
-
-    def evals_per_step(self, n_x: int) -> int:
-        """Derivative evaluations one step adds (F0 is given): n_x for J, one for T, F1 and F2."""
-        return n_x + 3
-
-    def with_tolerances(self, rtol: float, atol: float) -> "RosenbrockMethod":
-        """The method as a run with these tolerances uses it: the Jacobian's increments scale with atol/rtol."""
-        threshold = atol / rtol
-        return self if threshold == self.jac_threshold else replace(self, jac_threshold=threshold)
-
-    def stage_points(self, t: float, x, h: float, K, t_cap: float = math.inf) -> list:
-        """The (t, x) points of F0, F1 and F2 (the Jacobian's probes cannot end a run: see _jacobian)."""
-        return [(t, x), (min(t + 0.5 * h, t_cap), x + (0.5 * h) * K[1]), (min(t + h, t_cap), x + h * K[2])]
-
-    def make_step(self):
-        """The step function step(f, t, x, h, k1, t_cap) -> (x_new, [F0, k1, k2, k3, F2]) of this method."""
-        d, e32, threshold = self.d, self.e32, self.jac_threshold
-
-        def step(f, t, x, h, F0, t_cap=math.inf):
-            hd = h * d
-            J = _jacobian(f, t, x, F0, threshold)
-            # df/dt by a difference in t small against t and h; backward where forward would pass t_cap
-            dt = (t + min(SQRT_EPS * max(abs(t), abs(t + h)), h)) - t
-            if t + dt <= t_cap:
-                hdT = (f(t + dt, x) - F0) * (hd / dt)
-            else:
-                dt = t - (t - dt)
-                hdT = (F0 - f(t - dt, x)) * (hd / dt)
-            # W^-1 once, applied three times: for the few states of a diagram cheaper than three solves
-            Wi = _inverse(np.eye(x.shape[0]) - hd * J)
-            k1 = _apply(Wi, F0 + hdT)
-            ti = t + 0.5 * h
-            F1 = f(ti if ti < t_cap else t_cap, x + (0.5 * h) * k1)
-            k2 = _apply(Wi, F1 - k1) + k1
-            x_new = x + h * k2
-            ti = t + h
-            F2 = f(ti if ti < t_cap else t_cap, x_new)
-            k3 = _apply(Wi, F2 - e32 * (k2 - F1) - 2.0 * (k1 - F0) + hdT)
-            return x_new, [F0, k1, k2, k3, F2]
-
-        step.tab = self  # type: ignore[attr-defined]
-        return step
-
-
-def _jacobian(f, t: float, x, fx, threshold: float):
-    """df/dx at (t, x) by forward differences, fx = f(t, x): (n, n), or (B, n, n) for a batch x of shape (n, B)."""
-    n = x.shape[0]
-    # exact increments: (x + dx) - x is what the difference quotient divides by
-    dx = (x + SQRT_EPS * np.maximum(np.abs(x), threshold)) - x
-    single = x.ndim == 1
-    J = np.empty((n, n) if single else (x.shape[1], n, n))
-    for j in range(n):
-        xj = x.copy()
-        xj[j] += dx[j]  # a batch: row j of every variant at once
-        col = (f(t, xj) - fx) / dx[j]
-        if single:
-            J[:, j] = col
-        else:
-            J[:, :, j] = col.T
-    if not math.isfinite(float(J.sum())):
-        # a probe left f's domain (a root or a log just past the solution), or a failed variant of a batch:
-        # that entry tells nothing, and a W-method keeps its order with any J, so it is taken as 0
-        J = np.where(np.isfinite(J), J, 0.0)
-    return J
-
-
-def _inverse(W):
-    """W^-1 of one matrix or of a stack (B, n, n); NaN where W is singular, so the step is rejected and
-    retried with another h (W = I - h d J is singular only where h d lambda = 1 for an eigenvalue of J)."""
-    try:
-        return np.linalg.inv(W)
-    except np.linalg.LinAlgError:
-        if W.ndim == 2:
-            return np.full_like(W, np.nan)
-        out = np.full_like(W, np.nan)
-        for b in range(W.shape[0]):
-            try:
-                out[b] = np.linalg.inv(W[b])
-            except np.linalg.LinAlgError:
-                pass  # left NaN: this variant's step is rejected
-        return out
-
-
-def _apply(Wi, r):
-    """Wi r for one system (r of shape (n,)) or each variant's (Wi (B, n, n), r (n, B))."""
-    if r.ndim == 1:
-        return Wi.dot(r)
-    return np.einsum("bij,jb->ib", Wi, r)
-
-
-ROSENBROCK23 = RosenbrockMethod(
-    "rosenbrock23", d=1.0 / (2.0 + math.sqrt(2.0)), e32=6.0 + math.sqrt(2.0),
-    doc="Shampine's modified Rosenbrock (W-) method, order 2 with a 3rd-order error estimate, "
-        "L-stable, FSAL, adaptive; linearly implicit: a finite-difference Jacobian (n_x + 3 "
-        "derivative evaluations and 3 linear solves a step). For stiff loops, where a fast mode "
-        "(a derivative filter, a fast actuator or sensor lag) limits every explicit method's step; "
-        "at loose to moderate tolerances. MATLAB's ode23s. Reference: Shampine & Reichelt, "
-        "SIAM J. Sci. Comput. 18 (1997) 1-22.")
-
 SOLVERS: dict[str, ButcherTableau | RosenbrockMethod] = {
     t.name: t for t in (EULER, HEUN, RK4, RK23, RK45, ROSENBROCK23)}
 
@@ -340,72 +189,6 @@ def _combine(ks, coefs, h):
         term = ks[j] * (h * w)
         acc = term if acc is None else acc + term
     return acc
-
-
-def _stepper_source(tab: ButcherTableau) -> str:
-    """The code of one step of tab with its coefficients folded in (non-zero ones only)."""
-    def combo(coefs):
-        return " + ".join(f"k{j + 1} * (h * {w!r})" for j, w in coefs)
-    lines = ["def step(f, t, x, h, k1, t_cap):"]
-    xi = "x"
-    for i, (ci, coefs) in enumerate(tab.rows, start=2):
-        xi = f"x + ({combo(coefs)})" if coefs else "x"
-        lines.append(f"    ti = t + {ci!r} * h")
-        lines.append(f"    x{i} = {xi}")
-        lines.append(f"    k{i} = f(ti if ti < t_cap else t_cap, x{i})")
-    ks = ", ".join(f"k{j}" for j in range(1, tab.stages + 1))
-    if tab.fsal:
-        lines.append(f"    return x{tab.stages}, [{ks}]")
-    else:
-        lines.append(f"    return x + ({combo(tab.weights)}), [{ks}]")
-    return "\n".join(lines) + "\n"
-
-
-def float_stepper_source(tab: ButcherTableau, n: int, rtol: float, atol: float) -> str:
-    """One step of tab for n states in Python floats, unrolled per state, the error norm included.
-
-    step(t, x, h, k1, t_cap) -> (x_new, stages, err): F(t, q0, ..., q<n-1>) is the system's
-    right-hand side on floats (a single run's fused code), the stages come back as arrays for
-    the dense output and FSAL, err is the RMS norm of error_norm (None for fixed-step methods).
-    The same operations in the same order as _stepper_source and error_norm, on floats: for
-    the few states of a diagram several times cheaper than numpy's per-call cost.
-    """
-    def combo(coefs, c):
-        return " + ".join(f"k{j + 1}_{c} * hw{j + 1}_{tag}" for j, _ in coefs) if coefs else "0.0"
-    qs = lambda name: ", ".join(f"{name}_{c}" for c in range(n)) + ","  # noqa: E731
-    lines = ["def step(t, x, h, k1, t_cap):", f"    {qs('x')} = x.tolist()", f"    {qs('k1')} = k1.tolist()"]
-    for i, (ci, coefs) in enumerate(tab.rows, start=2):
-        tag = f"s{i}"
-        for j, w in coefs:
-            lines.append(f"    hw{j + 1}_{tag} = h * {w!r}")
-        args = ", ".join(f"x_{c} + ({combo(coefs, c)})" if coefs else f"x_{c}" for c in range(n))
-        if tab.fsal and i == tab.stages:
-            lines += [f"    n_{c} = x_{c} + ({combo(coefs, c)})" for c in range(n)]
-            args = ", ".join(f"n_{c}" for c in range(n))
-        lines.append(f"    ti = t + {ci!r} * h")
-        lines.append(f"    {qs(f'k{i}')} = F(ti if ti < t_cap else t_cap, {args})")
-    if not tab.fsal:
-        tag = "b"
-        for j, w in tab.weights:
-            lines.append(f"    hw{j + 1}_{tag} = h * {w!r}")
-        lines += [f"    n_{c} = x_{c} + ({combo(tab.weights, c)})" for c in range(n)]
-    stages = ", ".join(["k1"] + [f"array(({qs(f'k{j}')}), float)" for j in range(2, tab.stages + 1)])
-    out = f"array(({qs('n')}), float)"
-    if not tab.adaptive:
-        lines.append(f"    return {out}, [{stages}], None")
-        return "\n".join(lines) + "\n"
-    tag = "e"
-    for j, w in tab.err_weights:
-        lines.append(f"    hw{j + 1}_{tag} = h * {w!r}")
-    for c in range(n):
-        lines.append(f"    e_{c} = {combo(tab.err_weights, c)}")
-        # atol + rtol * max(|x|, |x_new|), a NaN kept as np.maximum keeps it
-        lines.append(f"    a_{c} = abs(x_{c})")
-        lines.append(f"    b_{c} = abs(n_{c})")
-        lines.append(f"    r_{c} = e_{c} / ({atol!r} + {rtol!r} * (a_{c} if a_{c} > b_{c} else b_{c}))")
-    total = " + ".join(f"r_{c} * r_{c}" for c in range(n))
-    lines.append(f"    return {out}, [{stages}], sqrt(({total}) / {n})")
-    return "\n".join(lines) + "\n"
 
 
 _STEPPERS: dict[str, object] = {}
@@ -420,7 +203,7 @@ def rk_step(f, t: float, x, h: float, tab: ButcherTableau, k1, t_cap: float = np
     just before it, so it integrates the signal's left limit and the jump starts the next step.
 
     The step is straight-line code generated once per tableau from its non-zero coefficients
-    (the tableau stays the only source of the method); see _stepper_source.
+    (the tableau stays the only source of the method); see rkcode.stepper_source.
     """
     return stepper(tab)(f, t, x, h, k1, t_cap)
 
@@ -434,7 +217,7 @@ def stepper(tab: ButcherTableau | RosenbrockMethod):
             step = tab.make_step()
         else:
             ns: dict = {}
-            exec(compile(_stepper_source(tab), f"<gflow rk step: {tab.name}>", "exec"), ns)
+            exec(compile(stepper_source(tab), f"<gflow rk step: {tab.name}>", "exec"), ns)
             step = ns["step"]
             step.tab = tab  # type: ignore[attr-defined]
         _STEPPERS[tab.name] = step
@@ -460,6 +243,158 @@ def step_factor(err: float, err_order: int) -> float:
     if err == 0.0:
         return MAX_FACTOR
     return min(MAX_FACTOR, max(MIN_FACTOR, SAFETY * err ** (-1.0 / (err_order + 1))))
+
+
+# a controller's verdict on a trial step (FORCED: accepted at min_step with its error too large)
+ACCEPT, REJECT, FORCED = 0, 1, 2
+
+
+class StepController:
+    """Step-size control of an adaptive method: error norm, accept or reject, the next step.
+
+    The error is measured in units of atol + rtol*|x| (error_norm; a batch: its worst running
+    variant's). A step with a norm <= 1 is accepted, a larger one rejected and retried shorter;
+    the next step is the last one scaled by step_factor (SAFETY, exponent -1/(err_order + 1),
+    between MIN_FACTOR and MAX_FACTOR), never below min_step nor above max_step. At min_step a
+    step whose error is still too large is accepted and counted (FORCED), as LabVIEW does.
+
+        control = StepController(tab, rtol, atol, min_step, max_step, tol)
+        n = control.start(f, t0, x0, f0, first)   # the first step; n: evaluations of f it took
+        h, clamped = control.propose(t, t_event)  # clamped: the step ends on the event at t_event
+        verdict = control.judge(control.error(K, h, x, x_new), h, clamped)   # ACCEPT, REJECT, FORCED
+    """
+
+    adaptive = True
+
+    def __init__(self, tab, rtol: float, atol: float, min_step: float, max_step: float, tol: float, alive=None):
+        self.tab, self.rtol, self.atol = tab, rtol, atol
+        self.min_step, self.max_step, self.tol = min_step, max_step, tol
+        self.alive = alive  # a batch: the variants still running (the others are left out of the error)
+        self.h = max_step
+
+    def start(self, f, t0: float, x, f0, first: float | None = None) -> int:
+        """Set the first step: `first` when given, else Hairer's estimate (Solving ODEs I, II.4;
+        scipy's select_initial_step) from f0 = f(t0, x) and one more evaluation. Returns the
+        evaluations of f it took."""
+        lo, hi = self.min_step, self.max_step
+        if first:
+            self.h = min(first, hi)
+            return 0
+        if x.size == 0:
+            self.h = hi
+            return 0
+        scale = self.atol + self.rtol * np.abs(x)
+        d0 = float(np.sqrt(np.mean((x / scale) ** 2)))
+        d1 = float(np.sqrt(np.mean((f0 / scale) ** 2)))
+        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        h0 = min(h0, hi)
+        if not h0 > 0:  # f0 overflowed to inf: the smallest step, whose state check then names the block
+            self.h = float(lo)
+            return 0
+        f1 = f(t0 + h0, x + h0 * f0)
+        d2 = float(np.sqrt(np.mean(((f1 - f0) / scale) ** 2))) / h0
+        if not math.isfinite(d2):
+            self.h = float(max(min(h0, hi), lo))
+            return 1
+        if d1 <= 1e-15 and d2 <= 1e-15:
+            h1 = max(1e-6, h0 * 1e-3)
+        else:
+            h1 = (0.01 / max(d1, d2)) ** (1.0 / (self.tab.err_order + 1))
+        self.h = float(min(max(min(100 * h0, h1), lo), hi))
+        return 1
+
+    def propose(self, t: float, t_event: float) -> tuple[float, bool]:
+        """The trial step from t and whether it ends on the event at t_event (landed on when within
+        reach; two even steps rather than one and a sliver when it is just beyond)."""
+        h = min(self.h, self.max_step)
+        if t + h >= t_event - self.tol:
+            return t_event - t, True
+        if t + 2 * h > t_event and t_event - t >= 2 * self.min_step:
+            h = 0.5 * (t_event - t)
+        return h, False
+
+    def error(self, K, h: float, x, x_new) -> float:
+        """The error norm of a trial step (a batch: the worst running variant's)."""
+        if self.alive is None:
+            return error_norm(self.tab, K, h, x, x_new, self.rtol, self.atol)
+        e = error_norm(self.tab, K, h, x, x_new, self.rtol, self.atol, axis=0)[self.alive]
+        return float(e.max()) if e.size else 0.0
+
+    def judge(self, err: float, h: float, clamped: bool) -> int:
+        """ACCEPT, REJECT or FORCED for a trial step h with error norm err (NaN: a step that left the
+        domain, shrunk as much as allowed); sets the next step. A clamped step (shortened to land
+        on an event) does not shrink the step after it."""
+        if not err <= 1.0:  # also catches NaN
+            if h > self.min_step * (1 + 1e-9):
+                factor = step_factor(err, self.tab.err_order) if math.isfinite(err) else MIN_FACTOR
+                self.h = max(h * factor, self.min_step)
+                return REJECT
+            verdict = FORCED if math.isfinite(err) else ACCEPT
+        else:
+            verdict = ACCEPT
+        factor = step_factor(err, self.tab.err_order) if math.isfinite(err) else 1.0
+        h_next = max(self.h, h * factor) if clamped else h * factor
+        self.h = min(max(h_next, self.min_step), self.max_step)
+        return verdict
+
+
+class FixedStep:
+    """A fixed-step method's steps: on the grid t0 + j step (from j, never accumulated), ending early on events.
+
+    The same interface as StepController: every step is accepted; one that ends on an event
+    before the next grid point is off the grid, and the grid point is still taken after it.
+    """
+
+    adaptive = False
+
+    def __init__(self, t0: float, step: float, tol: float):
+        self.t0, self.step, self.tol = t0, step, tol
+        self.j = 0  # the grid point reached
+        self.on_grid = False
+
+    def start(self, f, t0: float, x, f0, first: float | None = None) -> int:
+        return 0
+
+    def propose(self, t: float, t_event: float) -> tuple[float, bool]:
+        t_grid = self.t0 + (self.j + 1) * self.step
+        if t_grid <= t_event + self.tol:
+            self.on_grid = True
+            return t_grid - t, abs(t_grid - t_event) <= self.tol
+        self.on_grid = False
+        return t_event - t, True
+
+    def judge(self, err, h: float, clamped: bool) -> int:
+        if self.on_grid:
+            self.j += 1
+        return ACCEPT
+
+
+class DenseStep:
+    """An accepted step (t0, x0) -> (t1, x1) with stages K as the method took it, and its state inside (dense output).
+
+    One object serves a whole run: of() sets it to the step just taken; the slope at the
+    step's end, when the interpolant needs it, is computed once per step.
+    """
+
+    __slots__ = ("tab", "f", "slope_in_K", "t0", "x0", "h", "t1", "x1", "K", "t_cap", "f1")
+
+    def __init__(self, tab, f):
+        self.tab, self.f = tab, f
+        self.slope_in_K = tab.fsal or tab.P is not None  # f at the end: the last stage, or unused
+
+    def of(self, t0: float, x0, h: float, t1: float, x1, K, t_cap: float) -> "DenseStep":
+        self.t0, self.x0, self.h, self.t1, self.x1, self.K, self.t_cap = t0, x0, h, t1, x1, K, t_cap
+        self.f1 = None
+        return self
+
+    def end_slope(self):
+        if self.f1 is None:
+            self.f1 = self.K[-1] if self.slope_in_K else self.f(min(self.t1, self.t_cap), self.x1)
+        return self.f1
+
+    def at(self, t: float):
+        """The state at t inside the step."""
+        return dense_output(self.tab, self.t0, self.x0, self.t1, self.x1, self.K, self.end_slope(), t)
 
 
 def dense_output(tab: ButcherTableau, t0: float, x0, t1: float, x1, ks, f1, t: float):

@@ -275,3 +275,106 @@ def test_dense_output_matches_the_step_end_and_has_the_local_order(tab):
     slope = log_slope(hs, errs)
     # a continuous extension of order q has a local error O(h^(q+1)): 4 for rk23's, 5 for rk45's
     assert abs(slope - (tab.P.shape[1] + 1)) <= 0.3, slope
+
+
+# --- the step-size controller and the fixed-step grid (what the simulation loop asks of them) ---
+
+def controller(**kw):
+    from gflow.solvers import StepController
+    args = dict(rtol=1e-6, atol=1e-9, min_step=1e-6, max_step=0.1, tol=1e-12)
+    args.update(kw)
+    return StepController(SOLVERS["rk45"], **args)
+
+
+def test_the_controller_accepts_at_tolerance_and_rejects_above_it_by_the_limited_factor():
+    from gflow.solvers import ACCEPT, REJECT
+    c = controller()
+    c.h = 0.01
+    assert c.judge(0.5, 0.01, False) == ACCEPT and math.isclose(c.h, 0.01 * SAFETY * 0.5 ** (-1 / 5))
+    assert c.judge(1e-20, 0.01, False) == ACCEPT and math.isclose(c.h, 0.01 * MAX_FACTOR)
+    assert c.judge(0.0, 0.05, False) == ACCEPT and c.h == 0.1  # 5 x 0.05, held at max_step
+    assert c.judge(4.0, 0.01, False) == REJECT and math.isclose(c.h, 0.01 * SAFETY * 4.0 ** (-1 / 5))
+    assert c.judge(1e30, 0.01, False) == REJECT and math.isclose(c.h, 0.01 * MIN_FACTOR)
+    assert c.judge(math.nan, 0.01, False) == REJECT and math.isclose(c.h, 0.01 * MIN_FACTOR)  # left the domain
+    assert c.judge(1e30, 2e-6, False) == REJECT and c.h == 1e-6  # never below min_step
+    # a step shortened to land on an event does not shrink the step after it
+    c.h = 0.05
+    assert c.judge(0.5, 0.001, True) == ACCEPT and c.h == 0.05
+
+
+def test_at_min_step_a_step_with_too_large_an_error_is_accepted_and_counted_as_forced():
+    """LabVIEW's behaviour, on which the seed paper's runs rely: FORCED, and the run goes on at min_step."""
+    from gflow.solvers import ACCEPT, FORCED
+    c = controller()
+    assert c.judge(3.0, 1e-6, False) == FORCED and c.h == 1e-6
+    assert c.judge(3.0, 1e-6 * (1 + 1e-12), False) == FORCED  # min_step to rounding
+    assert c.judge(math.nan, 1e-6, False) == ACCEPT  # NaN at min_step: not forced (the state's check stops the run)
+
+
+def test_the_controller_lands_on_events_and_splits_a_step_that_would_leave_a_sliver():
+    c = controller(min_step=1e-6, max_step=0.1, tol=1e-12)
+    c.h = 0.01
+    assert c.propose(0.0, 1.0) == (0.01, False)
+    assert c.propose(0.0, 0.01 + 1e-13) == (0.01 + 1e-13, True)   # within the tolerance: landed on
+    assert c.propose(0.0, 0.004) == (0.004, True)                 # within reach: shortened to end there
+    assert c.propose(0.0, 0.015) == (0.0075, False)               # two even steps, not 0.01 and 0.005
+    c.h = 1.0
+    assert c.propose(0.0, 10.0) == (0.1, False)                   # max_step
+
+
+def test_the_first_step_is_given_or_estimated_as_scipy_does():
+    import inspect
+
+    from scipy.integrate._ivp.common import select_initial_step
+    c = controller(max_step=1e6)
+    assert c.start(None, 0.0, np.ones(2), np.ones(2), first=0.02) == 0 and c.h == 0.02
+    assert c.start(None, 0.0, np.ones(2), np.ones(2), first=5e6) == 0 and c.h == 1e6
+    f = lambda t, x: A_OSC @ x  # noqa: E731
+    x0 = np.array([1.0, 0.5])
+    assert c.start(f, 0.0, x0, f(0.0, x0)) == 1  # one more evaluation of f
+    given = dict(fun=f, t0=0.0, y0=x0, t_bound=1e6, max_step=np.inf, f0=f(0.0, x0), direction=1.0,
+                 order=SOLVERS["rk45"].err_order, rtol=1e-6, atol=1e-9)
+    want = select_initial_step(**{k: v for k, v in given.items() if k in inspect.signature(select_initial_step).parameters})
+    assert math.isclose(c.h, want, rel_tol=1e-12)
+
+
+def test_the_fixed_step_grid_is_computed_from_its_index_and_kept_across_events():
+    from gflow.solvers import ACCEPT, FixedStep
+    g = FixedStep(0.0, 0.1, tol=1e-12)
+    t = 0.0
+    for _ in range(10):
+        h, clamped = g.propose(t, math.inf)
+        assert not clamped and g.judge(None, h, clamped) == ACCEPT
+        t += h
+    assert t == 1.0 and sum([0.1] * 10) != 1.0  # on the grid, not accumulated
+    h, clamped = g.propose(1.0, 1.05)             # an event before the next grid point ends the step there
+    assert (h, clamped) == (1.05 - 1.0, True) and not g.on_grid
+    g.judge(None, h, clamped)
+    assert g.propose(1.05, math.inf) == (g.t0 + 11 * 0.1 - 1.05, False)  # and the grid goes on
+    g.judge(None, *g.propose(1.05, math.inf))
+    h, clamped = g.propose(1.1, 1.2 + 1e-13)      # an event on the grid point: both, one step end
+    assert clamped and g.on_grid and h == g.t0 + 12 * 0.1 - 1.1
+
+
+def test_a_dense_step_evaluates_the_end_slope_once_and_never_past_t_cap():
+    """A method without its own interpolant (and not FSAL) interpolates by cubic Hermite, with
+    f at the step's end evaluated once, at t_cap when the step ended on a breakpoint."""
+    from gflow.solvers import DenseStep
+    heun_euler = ButcherTableau("heun_euler", a=((), (1.0,)), b=(0.5, 0.5), c=(0.0, 1.0), order=2,
+                                b_err=(1.0, 0.0), err_order=1)
+    seen = []
+
+    def f(t, x):
+        seen.append(t)
+        return -x
+    x0 = np.array([1.0])
+    x1, K = rk_step(f, 0.0, x0, 0.1, heun_euler, f(0.0, x0))
+    seen.clear()
+    step = DenseStep(heun_euler, f).of(0.0, x0, 0.1, 0.1, x1, K, math.nextafter(0.1, 0.0))
+    mid = [step.at(0.05), step.at(0.07)]
+    assert len(seen) == 1 and seen[0] < 0.1
+    assert mid[0] == hermite(0.0, x0, K[0], 0.1, x1, -x1, 0.05)
+    assert step.at(0.1) == pytest.approx(x1, abs=1e-15)
+    step.of(0.0, x0, 0.1, 0.1, x1, K, math.inf)
+    step.at(0.05)
+    assert seen[-1] == 0.1 and len(seen) == 2  # a new step: its own end slope
