@@ -38,7 +38,11 @@ class SampleGrid:
     def is_hit(self, t: float) -> bool:
         """Whether t is a hit, to HIT_TOL of a period."""
         k = self.index(t)
-        return k >= 0 and abs(t - self.time(k)) <= HIT_TOL * self.period
+        return k >= 0 and self.matches(k, t)
+
+    def matches(self, k: int, t: float) -> bool:
+        """Whether t is hit k, to HIT_TOL of a period (a clock waiting for hit k asks this)."""
+        return abs(t - self.time(k)) <= HIT_TOL * self.period
 
     def first_index(self, t: float) -> int:
         """The index of the first hit at or after t (a hit within the tolerance before t counts)."""

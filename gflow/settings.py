@@ -48,7 +48,18 @@ class SimSettings:
                 s.step = min(max(s.step, s.min_step), s.max_step)
         if s.output_step is None:
             s.output_step = s.step if s.step else min(span / DEFAULT_OUTPUT_POINTS, s.max_step)
+        elif not s.tableau.adaptive and s.output_step < s.step:
+            s.output_step = s.step  # a fixed-step run logs on its step grid (as Simulink's): log_grid_warning
         return s
+
+
+def log_grid_warning(given: SimSettings, resolved: SimSettings) -> str:
+    """'' or the summary's warning that a fixed-step run logs on its step grid, not on a finer output_step."""
+    if given.output_step is None or resolved.tableau.adaptive or resolved.output_step == given.output_step:
+        return ""
+    return (f"warning: output_step {given.output_step:g} s is finer than the fixed step {resolved.step:g} s of "
+            f"{resolved.solver}: logged on the step grid, every {resolved.output_step:g} s; for a finer log "
+            "lower step (or choose a variable-step solver, which logs between its steps)")
 
 
 KEYS = tuple(f.name for f in fields(SimSettings))

@@ -39,3 +39,12 @@ def test_count_and_times_agree_with_a_brute_force_walk():
 def test_a_grid_refuses_a_period_or_offset_it_cannot_have(period, offset):
     with pytest.raises(ValueError):
         SampleGrid(period, offset)
+
+
+def test_matches_asks_whether_a_time_is_one_given_hit():
+    g = SampleGrid(0.1, offset=0.05)
+    assert g.matches(3, 0.1 + 0.2 + 0.05) and g.matches(3, g.time(3) - 0.5 * HIT_TOL * 0.1)
+    assert not g.matches(2, 0.35) and not g.matches(3, g.time(3) + 2 * HIT_TOL * 0.1)
+    # is_hit is matches at the nearest index
+    for t in (0.35, 0.3500000001, 0.05, 0.0):
+        assert g.is_hit(t) == (g.index(t) >= 0 and g.matches(g.index(t), t))

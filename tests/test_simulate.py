@@ -460,7 +460,7 @@ def test_a_block_that_raises_gives_block_t_u_and_x(tmp_path, monkeypatch, solver
             raise ValueError("broken")
         return real(self, t, x, u, p)
     monkeypatch.setattr(gflow.blocks.continuous.Integrator, "derivative", failing)
-    monkeypatch.setattr(gflow.blocks.continuous.Integrator, "kernel", lambda self, p: None)  # the method runs
+    monkeypatch.setattr(gflow.blocks.continuous.Integrator, "kernel", lambda self, p, w=None: None)  # the method runs
     r = model(tmp_path, f"""\
         gflow: 1
         simulation: {{stop: 1.0, solver: {solver}, step: 0.1}}
@@ -485,7 +485,7 @@ def test_an_output_that_raises_is_named_too(tmp_path, monkeypatch):
     def failing(self, t, x, u, p):
         raise ZeroDivisionError("float division by zero")
     monkeypatch.setattr(gflow.blocks.math.Gain, "output", failing)
-    monkeypatch.setattr(gflow.blocks.math.Gain, "kernel", lambda self, p: None)
+    monkeypatch.setattr(gflow.blocks.math.Gain, "kernel", lambda self, p, w=None: None)
     r = model(tmp_path, """\
         gflow: 1
         simulation: {stop: 1.0, solver: rk4, step: 0.1}
@@ -502,7 +502,7 @@ def test_an_output_that_raises_is_named_too(tmp_path, monkeypatch):
 def test_a_kernel_that_raises_is_named_like_a_method(tmp_path, monkeypatch):
     """A block's kernel is pasted into the generated code; an exception there still names the block."""
     from gflow.kernel import Kernel
-    monkeypatch.setattr(gflow.blocks.math.Gain, "kernel", lambda self, p: Kernel(output=("y0 = u0 / 0.0",)))
+    monkeypatch.setattr(gflow.blocks.math.Gain, "kernel", lambda self, p, w=None: Kernel(output=("y0 = u0 / 0.0",)))
     r = model(tmp_path, """\
         gflow: 1
         simulation: {stop: 1.0, solver: rk4, step: 0.1}
@@ -526,12 +526,12 @@ def test_a_blocks_modes_that_raise_are_named_too(tmp_path, monkeypatch, fused):
     if fused:
         real = gflow.blocks.control.PID.kernel
         monkeypatch.setattr(gflow.blocks.control.PID, "kernel",
-                            lambda self, p: dataclasses.replace(real(self, p), modes=("nm0 = u0 / 0.0",)))
+                            lambda self, p, w=None: dataclasses.replace(real(self, p, w), modes=("nm0 = u0 / 0.0",)))
     else:
         def failing(self, t, x, u, p):
             raise ValueError("no mode")
         monkeypatch.setattr(gflow.blocks.control.PID, "modes", failing)
-        monkeypatch.setattr(gflow.blocks.control.PID, "kernel", lambda self, p: None)
+        monkeypatch.setattr(gflow.blocks.control.PID, "kernel", lambda self, p, w=None: None)
     r = model(tmp_path, """\
         gflow: 1
         simulation: {stop: 1.0, solver: rk45}
@@ -632,9 +632,9 @@ def test_small_steps_that_did_not_collapse_are_not_stuck(tmp_path, monkeypatch):
     """A stiff loop (x' = 1e4 (sign(sin 2 pi t) - x)) steps at its stability limit, every step
     shorter than TINY_STEP of the span here: its steps are all alike, not collapsed from longer
     ones, so they are not tiny: no warning, and it runs on."""
-    import gflow.simulate as simulate
-    monkeypatch.setattr(simulate, "TINY_STEP", 1.0)
-    monkeypatch.setattr(simulate, "STUCK_STEPS", 500)
+    import gflow.runstats as runstats
+    monkeypatch.setattr(runstats, "TINY_STEP", 1.0)
+    monkeypatch.setattr(runstats, "STUCK_STEPS", 500)
     r = model(tmp_path, """\
         gflow: 1
         simulation: {stop: 0.5, solver: rk45, rtol: 1.0e-3, atol: 1.0e-3}
@@ -777,3 +777,73 @@ def test_a_block_that_reads_time_is_not_held(tmp_path, monkeypatch):
     assert not m.system.plan.inherited
     r = m.run()
     np.testing.assert_allclose(r["r.y"], 3.0 * r.t, rtol=0, atol=1e-12)
+
+
+# --- a fixed-step run logs on its step grid (as Simulink's) -----------------------------------
+
+DECAY = """\
+gflow: 1
+simulation: {{stop: 1.0, solver: rk4, step: 0.01, output_step: {output_step}}}
+blocks:
+  k: {{type: gain, k: -1.0}}
+  x: {{type: integrator, x0: 1.0}}
+wires: [x -> k, k -> x]
+"""
+
+
+def test_an_output_step_finer_than_the_fixed_step_is_raised_to_it_with_a_warning(tmp_path, capsys):
+    """x' = -x at rk4's 10 ms asked to log every 1 ms: the run takes its 100 steps of 10 ms (not
+    1,000 of 1 ms), logs them, and its summary says so in a warning line (the command line's too)."""
+    from gflow.cli import main
+    r = model(tmp_path, DECAY.format(output_step=0.001)).run()
+    assert r.ok and r.stats.steps == 100 and len(r.t) == 101 and r.settings.output_step == 0.01
+    np.testing.assert_allclose(r.t, np.arange(101) * 0.01, rtol=0, atol=1e-15)
+    # rk4's global error at h = 0.01 on x' = -x: about h^4/120 t e^-t, < 1e-10
+    np.testing.assert_allclose(r["x.y"], np.exp(-r.t), rtol=0, atol=1e-10)
+    line = ("warning: output_step 0.001 s is finer than the fixed step 0.01 s of rk4: logged on the step grid, "
+            "every 0.01 s")
+    assert line in r.stats.summary()
+    assert main(["run", str(tmp_path / "d.yaml")]) == 0
+    assert f"\n  {line}" in capsys.readouterr().out
+    # on the command line too: a finer --output-step than --step
+    r = model(tmp_path, DECAY.format(output_step=0.01), settings={"step": 0.02, "output_step": 0.005}).run()
+    assert r.stats.steps == 50 and r.settings.output_step == 0.02 and "every 0.02 s" in r.stats.summary()
+
+
+@pytest.mark.parametrize("output_step", [0.01, 0.05])
+def test_an_output_step_on_or_above_the_step_grid_is_kept_without_a_warning(tmp_path, output_step):
+    r = model(tmp_path, DECAY.format(output_step=output_step)).run()
+    assert r.stats.steps == 100 and "warning" not in r.stats.summary()
+    np.testing.assert_allclose(np.diff(r.t), output_step, rtol=1e-9)
+
+
+def test_a_variable_step_run_logs_on_a_finer_output_step_through_its_dense_output(tmp_path):
+    text = DECAY.format(output_step=0.001).replace("solver: rk4, step: 0.01", "solver: rk45, step: 0.01, rtol: 1.0e-8")
+    r = model(tmp_path, text).run()
+    assert len(r.t) == 1001 and "warning" not in r.stats.summary() and r.stats.steps < 1000
+    np.testing.assert_allclose(r["x.y"], np.exp(-r.t), rtol=0, atol=1e-7)
+
+
+# --- the run's statistics record themselves ---------------------------------------------------
+
+def test_run_stats_count_what_the_loop_records():
+    from gflow.runstats import MAX_MIN_STEP_TIMES, RunStats
+    st = RunStats(solver="rk45")
+    st.watch_steps(2.0, adaptive=True)
+    for k in range(MAX_MIN_STEP_TIMES + 3):
+        st.record_forced(0.1 * k)
+    st.record_rejection(0.5)
+    st.record_evaluations(6)
+    st.record_hit()
+    st.record_switch()
+    st.record_failed_variant(3, 0.7)
+    for h in (0.01, 0.02, 0.005):
+        st.record_step(1.0, h, switching=list)
+    assert (st.steps, st.rejected, st.last_rejected_t, st.nfev, st.sample_hits, st.switches_located) == \
+        (3, 1, 0.5, 6, 1, 1)
+    assert st.forced_at_min_step == MAX_MIN_STEP_TIMES + 3 and len(st.forced_times) == MAX_MIN_STEP_TIMES
+    assert (st.min_step_used, st.max_step_used, st.failed_variants) == (0.005, 0.02, {3: 0.7})
+    assert st.tiny_limit == 2e-6 and st.tiny_steps == 0
+    st.record_step(1.0, 1e-9, switching=list)  # shorter than 1e-6 of the span and 1e-4 of the longest step
+    assert st.tiny_steps == 1
+    assert "1 mode switch located" in st.summary() and "23 steps accepted at min_step" in st.summary()
