@@ -1,22 +1,19 @@
 """The execution plan: the block graph (networkx), feedthrough order, algebraic loops, state layout.
 
 build_plan turns a CheckedDiagram into an ExecutionPlan; the hot path is compiled from it
-once by gflow.compile. Its loop search (feedthrough_graph, report_algebraic_loops) also serves
-the checker, which runs it on the valid part of a diagram that has other mistakes.
+once by gflow.compile. The algebraic-loop search is gflow.loops, which the checker also runs.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
 
 import networkx as nx
 
 from .block import MAJOR, BlockInfo
 from .check import CheckedDiagram
-from .errors import DiagnosticSink, Pos
-
-Link = tuple[int, int, str, str, Pos]  # (source node, destination node, 'src.port', 'dst.port', wire position)
+from .errors import DiagnosticSink
+from .loops import feedthrough_graph, report_algebraic_loops
 
 
 @dataclass
@@ -172,43 +169,3 @@ def inherited_rates(plan: ExecutionPlan) -> dict[int, frozenset]:
         else:
             out[i] = frozenset(rates)
     return out
-
-
-def feedthrough_graph(names: Sequence[str], links: Iterable[Link]) -> nx.DiGraph:
-    """The graph of what one evaluation passes on: node k is the block names[k] (in file order), an
-    edge src -> dst a wire into a block with direct feedthrough ('src.port', 'dst.port', wire pos)."""
-    ft = nx.DiGraph()
-    for k, name in enumerate(names):  # integer nodes: networkx's cycle search then does not depend on hashing
-        ft.add_node(k, name=name)
-    for src, dst, src_port, dst_port, pos in links:
-        ft.add_edge(src, dst, src=src_port, dst=dst_port, pos=pos)
-    return ft
-
-
-def report_algebraic_loops(ft: nx.DiGraph, sink: DiagnosticSink) -> int:
-    """E201 once for each algebraic loop (a cycle of a feedthrough graph's strongly connected part);
-    returns how many were reported."""
-    loops = [c for c in nx.strongly_connected_components(ft) if len(c) > 1 or ft.has_edge(*(list(c) * 2))]
-    for comp in sorted(loops, key=min):
-        _report_loop(ft.subgraph(comp), sink)
-    return len(loops)
-
-
-def _report_loop(sub: nx.DiGraph, sink: DiagnosticSink) -> None:
-    cycle = next(nx.simple_cycles(sub))
-    start = cycle.index(min(cycle))  # from its first block in file order, however it was found
-    cycle = cycle[start:] + cycle[:start]
-    names = [sub.nodes[i]["name"] for i in cycle]
-    wires = []
-    first_pos: Pos | None = None
-    for k, i in enumerate(cycle):
-        e = sub.edges[i, cycle[(k + 1) % len(cycle)]]
-        wires.append(f"{e['src']} -> {e['dst']} (line {e['pos'].line})")
-        if first_pos is None or (e["pos"].file, e["pos"].line) < (first_pos.file, first_pos.line):
-            first_pos = e["pos"]
-    sink.error(first_pos, "E201",
-               "algebraic loop: " + " -> ".join(names + [names[0]]),
-               why="every block on the cycle passes its input straight to its output "
-                   "(direct feedthrough), so no block's output can be computed first",
-               fix="put a unit_delay, an integrator or a strictly proper block on one of these wires: "
-                   + "; ".join(wires))
