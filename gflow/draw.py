@@ -1,9 +1,11 @@
-"""The block-diagram picture: each block drawn as a person sketches it (boxes, fractions, sum circles, gain triangles), placed by gflow.draw_layout.
+"""The block-diagram picture: each block drawn as its type's icon says (boxes, fractions, summing circles, gain triangles), placed by gflow.draw_layout.
 
 `draw(path, out)` checks the diagram, builds one node per block of the top level (a
 subsystem is one block; with expand=True it is opened as a framed group, recursively),
-lays them out and writes SVG or PNG with matplotlib's object API (no pyplot, no external
-programs). Sizes are in points: one unit of the drawing is one point of the figure.
+lays them out and writes SVG, PNG or PDF with matplotlib's object API (no pyplot, no external
+programs). What a block shows is its own declaration, `Block.icon(p)` (gflow.block.Icon);
+this module knows shapes, not block types. Sizes are in points: one unit of the drawing is
+one point of the figure. An SVG keeps its text as <text> elements (svg.fonttype none).
 """
 
 from __future__ import annotations
@@ -13,9 +15,9 @@ import os
 from dataclasses import dataclass, field
 from functools import lru_cache
 
-import numpy as np
-
-from .draw_layout import EdgeSpec, Layout, NodeSpec, PortSpec, layout
+from .draw_geometry import EdgeSpec, Layout, NodeSpec, PortSpec
+from .draw_layout import layout
+from .notation import MINUS
 
 FONT_NAME = 8.5        # block names, above the blocks
 FONT_BODY = 8.5        # parameters inside
@@ -43,8 +45,6 @@ FILL_SUB = "#e9f0fb"
 FILL_PORT = "#fff3df"
 WIRE = "#1f2a3a"
 FEEDBACK = "#7a3b12"
-SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
-MINUS = "−"
 
 
 # --- text -------------------------------------------------------------------------------------
@@ -64,58 +64,6 @@ def _renderer():
     return RendererAgg(10, 10, DPI)
 
 
-def num(v: float) -> str:
-    """A parameter value as a person writes it: 4 significant digits, a real minus sign."""
-    if v == 0:
-        return "0"
-    a = abs(v)
-    txt = f"{v:.4g}" if 1e-3 <= a < 1e5 else f"{v:.3g}"
-    if "e" in txt:
-        m, e = txt.split("e")
-        txt = f"{m}·10{str(int(e)).translate(SUPERSCRIPT)}"
-    return txt.replace("-", MINUS)
-
-
-def poly(c, var: str = "s") -> str:
-    c = np.trim_zeros(np.atleast_1d(np.asarray(c, dtype=float)), "f")
-    if c.size == 0:
-        return "0"
-    n = len(c) - 1
-    parts = []
-    for k, a in enumerate(c):
-        if a == 0:
-            continue
-        p = n - k
-        v = "" if p == 0 else var if p == 1 else var + str(p).translate(SUPERSCRIPT)
-        coef = num(abs(a))
-        body = v if (coef == "1" and v) else f"{coef}{' ' if v else ''}{v}"
-        parts.append((a < 0, body))
-    out = (MINUS if parts[0][0] else "") + parts[0][1]
-    for neg, body in parts[1:]:
-        out += f" {MINUS if neg else '+'} {body}"
-    return out
-
-
-def factors(roots, var: str = "s") -> str:
-    """prod (var - r) with conjugate pairs as quadratics, e.g. (s + 2)(s² + 8.1 s + 5994)."""
-    roots = [complex(r) for r in np.atleast_1d(roots)]
-    out = []
-    used = [False] * len(roots)
-    for i, r in enumerate(roots):
-        if used[i]:
-            continue
-        used[i] = True
-        if abs(r.imag) < 1e-12 * max(1.0, abs(r)):
-            out.append(var if r.real == 0 else f"({var} {'+' if r.real < 0 else MINUS} {num(abs(r.real))})")
-            continue
-        for j in range(i + 1, len(roots)):
-            if not used[j] and abs(roots[j] - r.conjugate()) < 1e-9 * max(1.0, abs(r)):
-                used[j] = True
-                break
-        out.append(f"({poly([1.0, -2 * r.real, abs(r) ** 2], var)})")
-    return "".join(out) or "1"
-
-
 # --- what a block shows --------------------------------------------------------------------------
 
 @dataclass
@@ -124,7 +72,7 @@ class Visual:
 
     name: str
     type: str
-    shape: str = "box"                 # box, sum, gain, port_in, port_out, subsystem, frame
+    shape: str = "box"                 # an Icon's shape (box, junction, triangle, port_in, port_out), subsystem or frame
     rows: list = field(default_factory=list)  # ("text", s, bold) or ("frac", num, den)
     signs: str = ""
     port_labels: bool = False
@@ -133,100 +81,13 @@ class Visual:
     name_dx: float = 0.0               # the name's offset from the node's centre (a sum's, clear of its signs)
 
 
-def _fmt_limits(lo, hi) -> str:
-    if lo is None and hi is None:
-        return ""
-    if lo is not None and hi is not None and lo == -hi:
-        return f"±{num(hi)}"
-    return f"[{num(lo) if lo is not None else MINUS + '∞'}, {num(hi) if hi is not None else '∞'}]"
-
-
-def _rows_for(tname: str, p) -> list:
-    """The key parameters of a block, as rows (text lines or fractions)."""
-    g = p.get
-    if tname == "transfer_function":
-        return [("frac", poly(p.num), poly(p.den))]
-    if tname == "discrete_transfer_function":
-        return [("frac", poly(p.num, "z"), poly(p.den, "z")), ("text", f"T = {num(p.sample_time)} s", False)]
-    if tname == "zpk":
-        k = num(p.gain)
-        return [("frac", (k + " " if k != "1" or not len(p.zeros) else "") + (factors(p.zeros) if len(p.zeros) else ""),
-                 factors(p.poles))]
-    if tname == "lead_lag":
-        from .blocks.control import LeadLag
-        zs, ps = LeadLag.locations(p)
-        return [("frac", f"{num(p.kc)} {factors(zs)}", factors(ps))]
-    if tname == "integrator":
-        rows = [("frac", "1", "s")]
-        lim = _fmt_limits(g("lower"), g("upper"))
-        return rows + ([("text", lim, False)] if lim else [])
-    if tname == "derivative":
-        return [("frac", f"{num(p.n)} s", f"s + {num(p.n)}")]
-    if tname == "gain":
-        return [("text", num(p.k), True)]
-    if tname == "pid":
-        rows = []
-        for k in ("kp", "ki", "kd"):
-            if getattr(p, k):
-                rows.append(("text", f"{k} {num(getattr(p, k))}", False))
-        if g("n") is not None and p.kd:
-            rows.append(("text", f"n {num(p.n)}", False))
-        lim = _fmt_limits(g("lower"), g("upper"))
-        if lim:
-            rows.append(("text", lim, False))
-        if g("sample_time") is not None:
-            rows.append(("text", f"T = {num(p.sample_time)} s", False))
-        return rows
-    if tname in ("saturation", "dead_zone"):
-        return [("text", _fmt_limits(p.lower, p.upper) if tname == "saturation" else
-                 f"[{num(p.lower)}, {num(p.upper)}]", False)]
-    if tname == "step":
-        return [("text", f"{num(p.initial)} → {num(p.final)}", False), ("text", f"at {num(p.t_step)} s", False)]
-    if tname == "constant":
-        return [("text", num(p.value), True)]
-    if tname == "unit_delay":
-        return [("frac", "1", "z"), ("text", f"T = {num(p.sample_time)} s", False)]
-    if tname == "zero_order_hold":
-        return [("text", f"T = {num(p.sample_time)} s", False)]
-    if tname == "state_space":
-        return [("text", "ẋ = Ax + Bu", False), ("text", "y = Cx + Du", False),
-                ("text", f"{np.shape(p.a)[0]} states", False)]
-    if tname == "product":
-        txt = ""
-        for k, op in enumerate(p.ops):
-            u = f"u{k + 1}"
-            txt += (u if op == "*" else f"1/{u}") if k == 0 else (f" × {u}" if op == "*" else f" ÷ {u}")
-        return [("text", txt, False)]
-    if tname == "sine":
-        return [("text", f"{num(p.amplitude)} sin 2π·{num(p.frequency)} t", False)]
-    return _generic_rows(tname, p)
-
-
-def _generic_rows(tname: str, p) -> list:
-    from .block import REGISTRY
-    cls = REGISTRY.get(tname)
-    rows = []
-    if cls is None:
-        return rows
-    for decl in cls.params:
-        v = p.get(decl.name)
-        if v is None:
-            continue
-        try:
-            default = decl.type.convert(decl.default) if not decl.required and decl.default is not None else None
-        except (ValueError, TypeError):
-            default = None
-        same = default is not None and np.shape(v) == np.shape(default) and np.all(np.asarray(v) == np.asarray(default)) \
-            if not isinstance(v, str) else v == default
-        if same:
-            continue
-        shown = decl.type.show(v)
-        if len(shown) > 22:
-            shown = shown[:20] + "…"
-        rows.append(("text", f"{decl.name} {shown}".replace("-", MINUS), False))
-        if len(rows) == 4:
-            break
-    return rows
+def visual_of(name: str, info) -> Visual:
+    """How a block instance looks: its block's icon (gflow.block.Icon) for its parameters."""
+    icon = info.block.icon(info.params)
+    names = [p.name for p in info.inputs] + [p.name for p in info.outputs]
+    plain = len(info.inputs) <= 1 and len(info.outputs) <= 1 and all(n in ("u", "y") for n in names)
+    return Visual(name, info.block.type_name, icon.shape, rows=list(icon.rows), signs=icon.signs,
+                  port_labels=icon.shape == "box" and not plain)
 
 
 def _rows_size(rows) -> tuple[float, float]:
@@ -252,7 +113,7 @@ def _side_ports(names, x: float, top: float, h: float, side: str) -> list[PortSp
 def node_for(key: str, vis: Visual, in_names: list[str], out_names: list[str]) -> NodeSpec:
     """Size and ports of a node from how it looks."""
     name_w, _ = text_size(vis.name, FONT_NAME, True)
-    if vis.shape == "sum":
+    if vis.shape == "junction":
         d, r = SUM_D, SUM_D / 2
         n = len(in_names)
         # inputs spread over the left arc, u1 on top: delta is the angle above the leftmost point
@@ -305,7 +166,7 @@ def node_for(key: str, vis: Visual, in_names: list[str], out_names: list[str]) -
     if vis.port_labels:
         label_w = max([text_size(p, FONT_PORT)[0] for p in in_names] + [0]) + \
             max([text_size(p, FONT_PORT)[0] for p in out_names] + [0]) + 2 * PORT_LABEL_DX + 4
-    if vis.shape == "gain":
+    if vis.shape == "triangle":
         bw = max(34.0, cw + 22)
         bh = max(28.0, cw * 0.6 + 16)
         w = max(bw, name_w)
@@ -351,18 +212,9 @@ def _level_graph(diagram, infos: dict, prefix: str, expand: bool):
             info = infos.get(qual)
             if info is None:
                 continue
-            tname = info.block.type_name
             ins = [p.name for p in info.inputs]
             outs = [p.name for p in info.outputs]
-            if tname == "sum":
-                v = Visual(name, tname, "sum", signs=info.params.signs)
-            elif tname == "gain":
-                v = Visual(name, tname, "gain", rows=_rows_for(tname, info.params))
-            elif tname in ("inport", "outport"):
-                v = Visual(name, tname, "port_in" if tname == "inport" else "port_out")
-            else:
-                plain = (len(ins) <= 1 and len(outs) <= 1 and all(p in ("u", "y") for p in ins + outs))
-                v = Visual(name, tname, "box", rows=_rows_for(tname, info.params), port_labels=not plain)
+            v = visual_of(name, info)
             ports[name] = (ins, outs)
         vis[name] = v
         nodes.append(node_for(name, v, *ports[name]))
@@ -407,7 +259,8 @@ def draw(path: str, out: str, *, expand: bool = False, set: dict | None = None, 
     from matplotlib import rc_context
     W = max(lay.width, _title_width(diagram) + 2 * 18)
     H = lay.height
-    with rc_context({"svg.hashsalt": "gflow", "font.size": FONT_BODY}):
+    # svg.fonttype none: text stays <text> (searchable, selectable), not a path per letter
+    with rc_context({"svg.hashsalt": "gflow", "svg.fonttype": "none", "font.size": FONT_BODY}):
         fig = Figure(figsize=(W / 72.0, H / 72.0))
         FigureCanvasAgg(fig)
         ax = fig.add_axes((0, 0, 1, 1))
@@ -416,7 +269,7 @@ def draw(path: str, out: str, *, expand: bool = False, set: dict | None = None, 
         ax.axis("off")
         _title(ax, diagram, W)
         render(ax, lay, vis, 0.0, 0.0)
-        fig.savefig(out, dpi=dpi)
+        fig.savefig(out, dpi=dpi, metadata={"Date": None} if ext == ".svg" else None)  # the same file each time
     lay.width = W
     return lay
 
@@ -498,7 +351,7 @@ def _draw_node(ax, v: Visual, box, x, y, Circle, FancyBboxPatch, Polygon):
     if v.shape != "port_in" and v.shape != "port_out":
         ax.text(cx + v.name_dx, y + LABEL_H - 3, v.name, fontsize=FONT_NAME, fontweight="bold", ha="center", va="bottom",
                 color=EDGE, zorder=5)
-    if v.shape == "sum":
+    if v.shape == "junction":
         r = SUM_D / 2
         bx, by, _, _ = box.body
         ccx, cy = bx + x - box.x + r, y + LABEL_H + r
@@ -525,7 +378,7 @@ def _draw_node(ax, v: Visual, box, x, y, Circle, FancyBboxPatch, Polygon):
     bx0, by0, bw, bh = box.body
     bx0, by0 = bx0 + x - box.x, by0 + y - box.y
     bx1, by1 = bx0 + bw, by0 + bh
-    if v.shape == "gain":
+    if v.shape == "triangle":
         ax.add_patch(Polygon([(bx0, by0), (bx1, (by0 + by1) / 2), (bx0, by1)], closed=True, fc=FILL, ec=EDGE,
                              lw=1.2, zorder=3))
         ax.text(bx0 + (bx1 - bx0) * 0.38, (by0 + by1) / 2, v.rows[0][1] if v.rows else "", fontsize=FONT_BODY,

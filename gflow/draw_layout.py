@@ -12,13 +12,16 @@ Pure geometry, no drawing: nodes are boxes with port offsets, edges join ports. 
    columns; feedback ones leave to the right, drop to a lane below every block, run left
    and rise to their input (or straight up into a port at the bottom of a sum). Tracks in
    a gap are ordered to minimise crossings; a fan-out shares one trunk, marked with dots.
-Coordinates are points, y grows downwards.
+Coordinates are points, y grows downwards. What it takes and gives (NodeSpec, EdgeSpec,
+Layout) and the geometry of tracks and polylines are gflow.draw_geometry's.
 """
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, field
+
+from .draw_geometry import (EPS, Box, EdgeSpec, Layout, NodeSpec, Route, _crossings_in_gap, _junctions,
+                            _order_tracks, _simplify, _Track)
 
 LAYER_GAP_MIN = 34.0     # empty gap between columns
 TRACK_SPACING = 9.0      # between vertical wire tracks in a gap
@@ -29,77 +32,6 @@ LANE_CLEARANCE = 20.0    # from the lowest block to the first lane
 MARGIN = 18.0
 SWEEPS = 8
 ALIGN_ROUNDS = 12
-EXACT_TRACK_ORDER_MAX = 7  # permutations tried exhaustively up to this many tracks in a gap
-EPS = 1e-6
-
-
-@dataclass
-class PortSpec:
-    name: str
-    dx: float          # offset from the node's top-left corner
-    dy: float
-    side: str          # 'left', 'right', 'bottom', 'top'
-
-
-@dataclass
-class NodeSpec:
-    key: str
-    w: float
-    h: float
-    inputs: list[PortSpec]
-    outputs: list[PortSpec]
-    body: tuple[float, float, float, float] | None = None  # the drawn shape (dx, dy, w, h); None: all
-    pin: str = ""                         # 'first' / 'last': keep in the first / last column
-    # a sum's inputs when the named one enters from below (a feedback input), the others respread
-    alt_inputs: dict[str, list[PortSpec]] = field(default_factory=dict)
-
-
-@dataclass
-class EdgeSpec:
-    src: str
-    src_port: str
-    dst: str
-    dst_port: str
-
-
-@dataclass
-class Box:
-    key: str
-    x: float
-    y: float
-    w: float
-    h: float
-    inputs: dict[str, PortSpec]
-    outputs: dict[str, PortSpec]
-    layer: int = 0
-    body: tuple[float, float, float, float] | None = None  # absolute (x, y, w, h) of the drawn shape
-
-    def port(self, name: str, side: str = "in") -> tuple[float, float]:
-        p = (self.inputs if side == "in" else self.outputs)[name]
-        return self.x + p.dx, self.y + p.dy
-
-    def port_side(self, name: str, side: str = "in") -> str:
-        return (self.inputs if side == "in" else self.outputs)[name].side
-
-
-@dataclass
-class Route:
-    edge: EdgeSpec
-    points: list[tuple[float, float]]
-    feedback: bool
-
-
-@dataclass
-class Layout:
-    boxes: dict[str, Box]
-    routes: list[Route]
-    dots: list[tuple[float, float]]
-    width: float
-    height: float
-    layers: dict[str, int]
-    feedback: list[EdgeSpec] = field(default_factory=list)
-    lanes: list[float] = field(default_factory=list)
-    crossings: int = 0
 
 
 # --- 1. feedback edges, 2. layers -----------------------------------------------------------
@@ -260,48 +192,58 @@ def _place_column(items: list[_Item], desired: dict[str, float | None], current:
         current[it.key] = zz + off
 
 
-# --- 5. wire tracks ----------------------------------------------------------------------------
+# --- the whole layout --------------------------------------------------------------------------
 
 @dataclass
-class _Track:
-    key: tuple
-    stubs: list[tuple[float, str]] = field(default_factory=list)  # (y, 'left' | 'right')
-    lo: float = float("inf")
-    hi: float = float("-inf")
-    x: float = 0.0
+class _Graph:
+    """The layout's working state: nodes (a sum fed back from below gets its bottom input), edges,
+    feedback edges, layers, and the items and links of the layered graph."""
 
-    def add(self, y: float, side: str | None = None):
-        self.lo, self.hi = min(self.lo, y), max(self.hi, y)
-        if side:
-            self.stubs.append((y, side))
+    nodes: list[NodeSpec]
+    edges: list[EdgeSpec]
+    back: set[int]
+    bottom: set[str]                       # nodes whose feedback input enters from below
+    by_key: dict[str, NodeSpec]
+    layer: dict[str, int]
+    n_layers: int
+    rank: dict[str, int]                   # file order
+    items: dict[str, _Item] = field(default_factory=dict)
+    links: list[list[_Link]] = field(default_factory=list)  # links[l]: between layer l-1 and l
+    chains: dict[int, list[str]] = field(default_factory=dict)  # forward edge -> its items, dummies included
 
+    def frac(self, key, link, end):
+        it = self.items[key]
+        if it.dummy:
+            return 0.5
+        name = self.edges[link.edge].src_port if end == "a" else self.edges[link.edge].dst_port
+        return _port_frac(it.node, name, "out" if end == "a" else "in")
 
-def _crossings_in_gap(tracks: list[_Track]) -> int:
-    n = 0
-    for i, a in enumerate(tracks):
-        for b in tracks[i + 1:]:  # a left of b
-            n += sum(1 for y, s in a.stubs if s == "right" and b.lo + EPS < y < b.hi - EPS)
-            n += sum(1 for y, s in b.stubs if s == "left" and a.lo + EPS < y < a.hi - EPS)
-    return n
+    def port_y(self, y: dict, key: str, name: str, side: str) -> float:
+        return y[key] + _port_dy(self.by_key[key], name, side)
 
+    def enters_bottom(self, e: EdgeSpec) -> bool:
+        n = self.by_key[e.dst]
+        return e.dst in self.bottom and n.inputs[[p.name for p in n.inputs].index(e.dst_port)].side == "bottom"
 
-def _order_tracks(tracks: list[_Track]) -> list[_Track]:
-    if len(tracks) <= 1:
-        return tracks
-    if len(tracks) <= EXACT_TRACK_ORDER_MAX:
-        return list(min(itertools.permutations(tracks), key=_crossings_in_gap))
-    out: list[_Track] = []
-    for t in sorted(tracks, key=lambda t: t.lo):  # greedy insertion at the best place
-        out = min((out[:k] + [t] + out[k:] for k in range(len(out) + 1)), key=_crossings_in_gap)
-    return out
-
-
-# --- the whole layout --------------------------------------------------------------------------
 
 def layout(nodes: list[NodeSpec], edges: list[EdgeSpec], *, top: float = MARGIN) -> Layout:
     """Place the nodes and route the edges; see the module docstring for the method."""
+    g = _graph(nodes, edges)
+    columns, crossings = _order(g, _columns(g))
+    y = _heights(g, columns, top)
+    blocks_bottom = max((y[n.key] + n.h for n in g.nodes), default=top)
+    lane_of = _lanes(g, blocks_bottom)
+    gaps, plan = _wire_plan(g, y, lane_of)
+    boxes, right_edge, track_crossings = _place(g, columns, gaps, y)
+    routes = _routes(g, boxes, gaps, plan)
+    height = max([blocks_bottom] + list(lane_of.values())) + MARGIN
+    return Layout(boxes, routes, _junctions(routes), right_edge + MARGIN, height, dict(g.layer),
+                  [edges[k] for k in sorted(g.back)], sorted(lane_of.values()), track_crossings + crossings)
+
+
+def _graph(nodes: list[NodeSpec], edges: list[EdgeSpec]) -> _Graph:
+    """Steps 1 and 2: feedback edges and layers; a sum fed back once gets its input from below."""
     back = feedback_edges(nodes, edges)
-    # a feedback input of a sum enters from below (the sum then goes last in its column)
     bottom: set[str] = set()
     nodes = list(nodes)
     for i, n in enumerate(nodes):
@@ -309,52 +251,49 @@ def layout(nodes: list[NodeSpec], edges: list[EdgeSpec], *, top: float = MARGIN)
         if len(fb_ports) == 1 and fb_ports[0] in n.alt_inputs:
             nodes[i] = NodeSpec(n.key, n.w, n.h, n.alt_inputs[fb_ports[0]], n.outputs, n.body, n.pin)
             bottom.add(n.key)
-    by_key = {n.key: n for n in nodes}
     layer = assign_layers(nodes, edges, back)
-    n_layers = max(layer.values(), default=0) + 1
+    return _Graph(nodes, edges, back, bottom, {n.key: n for n in nodes}, layer, max(layer.values(), default=0) + 1,
+                  {n.key: k for k, n in enumerate(nodes)})
 
-    # items per layer, dummies for long forward edges
-    columns: list[list[_Item]] = [[] for _ in range(n_layers)]
-    items: dict[str, _Item] = {}
-    for n in nodes:
-        it = _Item(n.key, layer[n.key], n.h, node=n)
-        columns[layer[n.key]].append(it)
-        items[n.key] = it
-    links: list[list[_Link]] = [[] for _ in range(n_layers)]  # links[l]: between layer l-1 and l
-    chains: dict[int, list[str]] = {}
-    for k, e in enumerate(edges):
-        if k in back:
+
+def _columns(g: _Graph) -> list[list[_Item]]:
+    """Items per layer, with dummies for long forward edges; fills g.items, g.links, g.chains."""
+    columns: list[list[_Item]] = [[] for _ in range(g.n_layers)]
+    g.links = [[] for _ in range(g.n_layers)]
+    for n in g.nodes:
+        it = _Item(n.key, g.layer[n.key], n.h, node=n)
+        columns[g.layer[n.key]].append(it)
+        g.items[n.key] = it
+    for k, e in enumerate(g.edges):
+        if k in g.back:
             continue
-        la, lb = layer[e.src], layer[e.dst]
+        la, lb = g.layer[e.src], g.layer[e.dst]
         chain = [e.src]
         for l in range(la + 1, lb):
             d = _Item(f"\0{k}:{l}", l, 0.0, dummy=True)
             columns[l].append(d)
-            items[d.key] = d
+            g.items[d.key] = d
             chain.append(d.key)
         chain.append(e.dst)
-        chains[k] = chain
+        g.chains[k] = chain
         for a, b in zip(chain, chain[1:]):
-            a_dy = _port_dy(by_key.get(a), e.src_port, "out") if a == e.src else 0.0
-            b_dy = _port_dy(by_key.get(b), e.dst_port, "in") if b == e.dst else 0.0
-            links[layer[e.dst] if b == e.dst else items[b].layer].append(_Link(a, a_dy, b, b_dy, k))
+            a_dy = _port_dy(g.by_key.get(a), e.src_port, "out") if a == e.src else 0.0
+            b_dy = _port_dy(g.by_key.get(b), e.dst_port, "in") if b == e.dst else 0.0
+            g.links[g.layer[e.dst] if b == e.dst else g.items[b].layer].append(_Link(a, a_dy, b, b_dy, k))
+    return columns
 
-    def frac(key, link, end):
-        it = items[key]
-        if it.dummy:
-            return 0.5
-        name = edges[link.edge].src_port if end == "a" else edges[link.edge].dst_port
-        return _port_frac(it.node, name, "out" if end == "a" else "in")
 
-    # 3. ordering: initial by file order (dummies after their source's position), then sweeps
-    rank = {n.key: k for k, n in enumerate(nodes)}
+def _order(g: _Graph, columns: list[list[_Item]]) -> tuple[list[list[_Item]], int]:
+    """Step 3: the order within each layer (file order first, then barycentre sweeps, the order
+    with the fewest crossings kept); returns the columns in that order and its crossings."""
+    edges, bottom, n_layers, links, rank = g.edges, g.bottom, g.n_layers, g.links, g.rank
     order = [[it.key for it in col] for col in columns]
-    for l in range(n_layers):
+    for l in range(n_layers):  # dummies after their source's position
         order[l].sort(key=lambda key: (key in bottom, rank.get(key, rank.get(edges[int(key[1:].split(":")[0])].src, 0)
                                                              + 0.5 if key.startswith("\0") else 0)))
 
     def total_crossings(o):
-        return sum(_count_crossings(o[l - 1], o[l], links[l], frac) for l in range(1, n_layers))
+        return sum(_count_crossings(o[l - 1], o[l], links[l], g.frac) for l in range(1, n_layers))
 
     best, best_c = [list(c) for c in order], total_crossings(order)
     for sweep in range(SWEEPS):
@@ -368,19 +307,20 @@ def layout(nodes: list[NodeSpec], edges: list[EdgeSpec], *, top: float = MARGIN)
                 vals = []
                 for lk in (links[l] if down else links[l + 1]):
                     if down and lk.b == key and lk.a in pos:
-                        vals.append(pos[lk.a] + frac(lk.a, lk, "a"))
+                        vals.append(pos[lk.a] + g.frac(lk.a, lk, "a"))
                     elif not down and lk.a == key and lk.b in pos:
-                        vals.append(pos[lk.b] + frac(lk.b, lk, "b"))
+                        vals.append(pos[lk.b] + g.frac(lk.b, lk, "b"))
                 bary[key] = sum(vals) / len(vals) if vals else None
             cur = {k: i for i, k in enumerate(order[l])}
             order[l].sort(key=lambda k: (k in bottom, bary[k] if bary[k] is not None else cur[k]))
         c = total_crossings(order)
         if c < best_c:
             best, best_c = [list(o) for o in order], c
-    order = best
-    columns = [[items[k] for k in o] for o in order]
+    return [[g.items[k] for k in o] for o in best], best_c
 
-    # 4. vertical positions
+
+def _heights(g: _Graph, columns: list[list[_Item]], top: float) -> dict[str, float]:
+    """Step 4: each item's top, aligned with the ports it connects to (alternating sweeps)."""
     y = {}
     for col in columns:
         acc = 0.0
@@ -389,13 +329,13 @@ def layout(nodes: list[NodeSpec], edges: list[EdgeSpec], *, top: float = MARGIN)
             acc += it.h + NODE_GAP
     in_links: dict[str, list[_Link]] = {}
     out_links: dict[str, list[_Link]] = {}
-    for l in range(n_layers):
-        for lk in links[l]:
+    for l in range(g.n_layers):
+        for lk in g.links[l]:
             in_links.setdefault(lk.b, []).append(lk)
             out_links.setdefault(lk.a, []).append(lk)
     for rnd in range(ALIGN_ROUNDS):
         down = rnd % 2 == 0 or rnd == ALIGN_ROUNDS - 1
-        rng = range(n_layers) if down else range(n_layers - 1, -1, -1)
+        rng = range(g.n_layers) if down else range(g.n_layers - 1, -1, -1)
         for l in rng:
             desired: dict[str, float | None] = {}
             for it in columns[l]:
@@ -412,121 +352,120 @@ def layout(nodes: list[NodeSpec], edges: list[EdgeSpec], *, top: float = MARGIN)
                     if ds else None
             _place_column(columns[l], desired, y)
     y_min = min(y.values(), default=0.0)
-    for k in y:
-        y[k] += top - y_min
+    return {k: v + top - y_min for k, v in y.items()}
 
-    def enters_bottom(e: EdgeSpec) -> bool:
-        return e.dst in bottom and by_key[e.dst].inputs[[p.name for p in by_key[e.dst].inputs].index(e.dst_port)].side \
-            == "bottom"
 
-    blocks_bottom = max((y[n.key] + n.h for n in nodes), default=top)
-
-    # feedback lanes, one per source port, short spans above long ones
+def _lanes(g: _Graph, blocks_bottom: float) -> dict[tuple[str, str], float]:
+    """The height of each feedback net's lane below the blocks: one per source port, short spans above long ones."""
     fb_nets: dict[tuple[str, str], list[int]] = {}
-    for k in sorted(back):
-        fb_nets.setdefault((edges[k].src, edges[k].src_port), []).append(k)
-    spans = {net: layer[net[0]] - min(layer[edges[k].dst] for k in ks) for net, ks in fb_nets.items()}
-    lane_of = {}
-    for i, net in enumerate(sorted(fb_nets, key=lambda n: (spans[n], rank[n[0]]))):
-        lane_of[net] = blocks_bottom + LANE_CLEARANCE + i * LANE_SPACING
+    for k in sorted(g.back):
+        fb_nets.setdefault((g.edges[k].src, g.edges[k].src_port), []).append(k)
+    spans = {net: g.layer[net[0]] - min(g.layer[g.edges[k].dst] for k in ks) for net, ks in fb_nets.items()}
+    return {net: blocks_bottom + LANE_CLEARANCE + i * LANE_SPACING
+            for i, net in enumerate(sorted(fb_nets, key=lambda n: (spans[n], g.rank[n[0]])))}
 
-    def port_y(key, name, side):
-        return y[key] + _port_dy(by_key[key], name, side)
 
-    # 5. tracks per gap (gap g lies left of column g; gap n_layers right of the last)
-    gaps: list[dict[tuple, _Track]] = [dict() for _ in range(n_layers + 1)]
+def _wire_plan(g: _Graph, y: dict, lane_of: dict) -> tuple[list[dict[tuple, _Track]], dict[int, list]]:
+    """Step 5: the tracks of each gap (gap i lies left of column i; the last right of the last
+    column) and each edge's way through them, described symbolically."""
+    gaps: list[dict[tuple, _Track]] = [dict() for _ in range(g.n_layers + 1)]
 
-    def track(g, key) -> _Track:
-        t = gaps[g].get(key)
+    def track(gap, key) -> _Track:
+        t = gaps[gap].get(key)
         if t is None:
-            t = gaps[g][key] = _Track(key)
+            t = gaps[gap][key] = _Track(key)
         return t
 
-    plan: dict[int, list] = {}   # edge -> list of waypoints described symbolically
-    for k, e in enumerate(edges):
+    plan: dict[int, list] = {}
+    for k, e in enumerate(g.edges):
         net = ("net", e.src, e.src_port)
-        ys = port_y(e.src, e.src_port, "out")
-        g0 = layer[e.src] + 1
-        if k in back:
+        ys = g.port_y(y, e.src, e.src_port, "out")
+        g0 = g.layer[e.src] + 1
+        if k in g.back:
             lane = lane_of[(e.src, e.src_port)]
             t0 = track(g0, net)
             t0.add(ys, "left")
             t0.add(lane, "left")  # the lane leaves the trunk's foot to the left
-            gd = layer[e.dst]
-            if enters_bottom(e):
+            gd = g.layer[e.dst]
+            if g.enters_bottom(e):
                 plan[k] = [("fb_bottom", g0, lane)]
             else:
-                yt = port_y(e.dst, e.dst_port, "in")
+                yt = g.port_y(y, e.dst, e.dst_port, "in")
                 t1 = track(gd, ("fbin", e.src, e.src_port, gd))
                 t1.add(lane, "right")  # the lane arrives from the right
                 t1.add(yt, "right")
                 plan[k] = [("fb", g0, lane, gd, yt)]
             continue
-        chain = chains[k]
-        pts_y = [ys] + [y[c] for c in chain[1:-1]] + [port_y(e.dst, e.dst_port, "in")]
+        chain = g.chains[k]
+        pts_y = [ys] + [y[c] for c in chain[1:-1]] + [g.port_y(y, e.dst, e.dst_port, "in")]
         segs = []
         for j in range(len(chain) - 1):
-            g = layer[e.src] + 1 + j
+            gap = g.layer[e.src] + 1 + j
             ya, yb = pts_y[j], pts_y[j + 1]
-            key = net if j == 0 else ("edge", k, g)
+            key = net if j == 0 else ("edge", k, gap)
             if abs(ya - yb) < 0.5 and j > 0:
-                segs.append((g, None, ya, yb))
+                segs.append((gap, None, ya, yb))
                 continue
-            t = track(g, key)
+            t = track(gap, key)
             t.add(ya, "left")
             t.add(yb, "right")
-            segs.append((g, key, ya, yb))
+            segs.append((gap, key, ya, yb))
         plan[k] = [("fw", segs)]
-
     # straight trunks: a net whose only piece in its first gap is level needs no track
-    for g in range(n_layers + 1):
-        for key, t in list(gaps[g].items()):
+    for gap in gaps:
+        for key, t in list(gap.items()):
             if t.hi - t.lo < 0.5 and all(s in ("left", "right") for _, s in t.stubs):
-                del gaps[g][key]
+                del gap[key]
+    return gaps, plan
 
+
+def _place(g: _Graph, columns: list[list[_Item]], gaps: list[dict], y: dict) -> tuple[dict, float, int]:
+    """Tracks ordered in each gap, the gaps' widths, the columns' x and the tracks' x: (boxes,
+    right edge, crossings of the tracks)."""
     crossings = 0
     widths = []
-    for g in range(n_layers + 1):
-        ordered = _order_tracks(list(gaps[g].values()))
+    for k in range(g.n_layers + 1):
+        ordered = _order_tracks(list(gaps[k].values()))
         crossings += _crossings_in_gap(ordered)
-        gaps[g] = {t.key: t for t in ordered}
+        gaps[k] = {t.key: t for t in ordered}
         widths.append(LAYER_GAP_MIN + max(0, len(ordered) - 1) * TRACK_SPACING)
-    # column x positions
     col_w = [max((it.node.w for it in col if it.node), default=0.0) for col in columns]
     xs, x = [], MARGIN + widths[0]
-    for l in range(n_layers):
+    for l in range(g.n_layers):
         xs.append(x)
         x += col_w[l] + widths[l + 1]
-    right_edge = x
-    gap_left = [MARGIN] + [xs[l] + col_w[l] for l in range(n_layers)]
-    for g in range(n_layers + 1):
-        ts = list(gaps[g].values())
+    gap_left = [MARGIN] + [xs[l] + col_w[l] for l in range(g.n_layers)]
+    for k in range(g.n_layers + 1):
+        ts = list(gaps[k].values())
         span = (len(ts) - 1) * TRACK_SPACING
-        mid = gap_left[g] + widths[g] / 2
+        mid = gap_left[k] + widths[k] / 2
         for i, t in enumerate(ts):
             t.x = mid - span / 2 + i * TRACK_SPACING
-
     boxes = {}
-    for n in nodes:
-        l = layer[n.key]
+    for n in g.nodes:
+        l = g.layer[n.key]
         bx = xs[l] + (col_w[l] - n.w) / 2  # centred in its column
         body = None if n.body is None else (bx + n.body[0], y[n.key] + n.body[1], n.body[2], n.body[3])
         boxes[n.key] = Box(n.key, bx, y[n.key], n.w, n.h, {p.name: p for p in n.inputs},
                            {p.name: p for p in n.outputs}, l, body)
+    return boxes, x, crossings
 
-    def gx(g, key):
-        t = gaps[g].get(key)
+
+def _routes(g: _Graph, boxes: dict, gaps: list[dict], plan: dict[int, list]) -> list[Route]:
+    """Each edge's points, from its plan and the tracks' x."""
+    def gx(gap, key):
+        t = gaps[gap].get(key)
         return t.x if t is not None else None
 
     routes = []
-    for k, e in enumerate(edges):
+    for k, e in enumerate(g.edges):
         sx, sy = boxes[e.src].port(e.src_port, "out")
         dxp, dyp = boxes[e.dst].port(e.dst_port, "in")
         pts = [(sx, sy)]
         step = plan[k][0]
         if step[0] == "fw":
-            for (g, key, ya, yb) in step[1]:
-                tx = gx(g, key) if key is not None else None
+            for (gap, key, ya, yb) in step[1]:
+                tx = gx(gap, key) if key is not None else None
                 if tx is None:
                     continue  # level: the next point carries on at the same height
                 pts += [(tx, ya), (tx, yb)]
@@ -540,73 +479,5 @@ def layout(nodes: list[NodeSpec], edges: list[EdgeSpec], *, top: float = MARGIN)
             _, g0, lane = step
             t0x = gx(g0, ("net", e.src, e.src_port))
             pts += [(t0x, sy), (t0x, lane), (dxp, lane), (dxp, dyp)]
-        routes.append(Route(e, _simplify(pts), k in back))
-
-    dots = _junctions(routes)
-    height = max([blocks_bottom] + list(lane_of.values())) + MARGIN
-    return Layout(boxes, routes, dots, right_edge + MARGIN, height, dict(layer),
-                  [edges[k] for k in sorted(back)], sorted(lane_of.values()), crossings + best_c)
-
-
-def _simplify(pts):
-    """Drop repeated and collinear points of an orthogonal polyline."""
-    out = []
-    for p in pts:
-        if out and abs(p[0] - out[-1][0]) < EPS and abs(p[1] - out[-1][1]) < EPS:
-            continue
-        out.append(p)
-    k = 1
-    while k < len(out) - 1:
-        a, b, c = out[k - 1], out[k], out[k + 1]
-        if (abs(a[0] - b[0]) < EPS and abs(b[0] - c[0]) < EPS) or (abs(a[1] - b[1]) < EPS and abs(b[1] - c[1]) < EPS):
-            out.pop(k)
-        else:
-            k += 1
-    return out
-
-
-def _segments(pts):
-    return list(zip(pts, pts[1:]))
-
-
-def _on_segment(p, seg) -> bool:
-    (x0, y0), (x1, y1) = seg
-    return (min(x0, x1) - EPS <= p[0] <= max(x0, x1) + EPS and min(y0, y1) - EPS <= p[1] <= max(y0, y1) + EPS
-            and (abs(x0 - x1) < EPS or abs(y0 - y1) < EPS))
-
-
-def _junctions(routes: list[Route]) -> list[tuple[float, float]]:
-    """Points where a wire of a net leaves another wire of the same net (T junctions): dots."""
-    nets: dict[tuple[str, str], list[Route]] = {}
-    for r in routes:
-        nets.setdefault((r.edge.src, r.edge.src_port), []).append(r)
-    dots = []
-    for rs in nets.values():
-        if len(rs) < 2:
-            continue
-        for a in rs:
-            for b in rs:
-                if a is b:
-                    continue
-                # the first point of b that is not on a: the branch leaves a at the point before it
-                prev = None
-                for p in _dense(b.points):
-                    if any(_on_segment(p, s) for s in _segments(a.points)):
-                        prev = p
-                        continue
-                    break
-                if prev is not None and prev != b.points[-1]:
-                    if not any(abs(prev[0] - d[0]) < 0.5 and abs(prev[1] - d[1]) < 0.5 for d in dots) \
-                            and prev != a.points[0]:
-                        dots.append(prev)
-    return dots
-
-
-def _dense(pts, step: float = 1.0):
-    """The polyline's corner points with points every `step` between them (to find where wires part)."""
-    out = [pts[0]]
-    for (x0, y0), (x1, y1) in _segments(pts):
-        n = max(1, int(max(abs(x1 - x0), abs(y1 - y0)) / step))
-        for i in range(1, n + 1):
-            out.append((x0 + (x1 - x0) * i / n, y0 + (y1 - y0) * i / n))
-    return out
+        routes.append(Route(e, _simplify(pts), k in g.back))
+    return routes

@@ -15,10 +15,13 @@ Method (documented in docs/linear.md):
   by writing kd: 0) in ROUNDS rounds (search_gains): a Latin hypercube about the diagram's
   gains, then about the best so far in a box that shrinks or grows, with the minimisers of
   quadratic models and points chosen on a radial-basis surrogate of every run so far. Each
-  round's candidates are simulated together as one batch (gflow.batch: the PID's gains
-  stacked along a batch axis, checked against candidates run alone), which costs 5 to 9 single
-  runs however many candidates it holds; the rounds, not the candidates, are what is paid for.
-  The best gains are then verified alone, with the diagram's own solver settings.
+  round's candidates are simulated together as one batch (gflow.batch: the gains stacked
+  along a batch axis, checked against candidates run alone), so the rounds, not the
+  candidates, are what is paid for (docs/linear.md gives the figures). The best gains are
+  then verified alone, with the diagram's own solver settings.
+- the block tuned is one whose type declares `tuning_gains` (gflow.block); the limits honoured
+  and reported are those the blocks declare (`output_limits`), the reference is found through
+  `setpoint_input` and `input_signs`: nothing here names a block type.
 """
 
 from __future__ import annotations
@@ -30,25 +33,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .errors import UsageError
+from .tuning_search import DEFAULT_EVALS, ROUNDS, search_gains  # noqa: F401 - ROUNDS: the CLI's help
 
 METHODS = ("itae", "ise", "iae")
-GAINS = ("kp", "ki", "kd")
 OVERSHOOT_WEIGHT = 20.0       # objective x (1 + this per % of overshoot above the bound): nearly a wall
 PHASE_MARGIN_WEIGHT = 0.2     # objective x (1 + this per degree of phase margin short of --min-phase-margin)
 UNSTABLE_FACTOR = 1e3         # objective x this when the linearized closed loop is unstable (with that bound)
-ROUNDS = 4                    # batches of candidates (each one simulation of the whole batch)
-FIRST_ROUND = 48              # round 1: a Latin hypercube in the box about the diagram's gains
-LOCAL_PER_ROUND = 48          # later rounds: a Latin hypercube in the box about the best so far ...
-GLOBAL_PER_ROUND = 48         # ... and as many chosen on a surrogate of every run so far
-DEFAULT_EVALS = 1 + FIRST_ROUND + (ROUNDS - 1) * (LOCAL_PER_ROUND + GLOBAL_PER_ROUND)
-BOX = 1.0                     # the first box: each log-gain +-1 (x/÷ e) about the diagram's
-SHRINK = 0.35                 # the box about a best that stayed inside its middle shrinks so ...
-GROW = 1.5                    # ... and about one that moved out of it grows so (a valley is followed)
-REACH = 3.0                   # the surrogate's candidates: within +-3 of the diagram's log-gains (x/÷ 20)
-MODEL_CANDIDATES = 6          # minimisers of a quadratic model, with growing safety margins on the bounds
-SURROGATE_SAMPLES = 4000      # candidates scored on the surrogate per round
-SURROGATE_WEIGHTS = (0.5, 0.8, 0.95)  # surrogate value vs distance from the runs so far, cycled
-SEED = 20240611               # the search is deterministic: the same diagram gives the same gains
 VERIFY_TRIES = 3              # best candidates verified alone before giving up on the bound
 
 
@@ -85,6 +75,8 @@ class TuneResult:
     min_phase_margin: float | None = None
     batches: int = 0          # batches run (0: every candidate alone)
     batch_why: str = ""       # why candidates ran one by one, if they did
+    block_type: str = ""      # the tuned block's type
+    loop_at: str = ""         # its output, where the small-signal loop is broken
 
     def set_line(self, diagram: str) -> str:
         sets = " ".join(f"--set {self.block}.{k}={_g(v)}" for k, v in self.best.gains.items())
@@ -105,7 +97,8 @@ def error_integral(t: np.ndarray, r: np.ndarray, y: np.ndarray, t_step: float, m
     return float(np.sum((f[1:] + f[:-1]) * np.diff(tw)) / 2)
 
 
-def _pid_atom(model, block: str) -> int:
+def tuned_atom(model, block: str) -> int:
+    """The index of the block to tune: one whose type declares `tuning_gains` (gflow.block)."""
     names = [a.info.name for a in model.plan.checked.atoms]
     if block not in names:
         from .errors import did_you_mean
@@ -113,10 +106,13 @@ def _pid_atom(model, block: str) -> int:
                          + (f"; {did_you_mean(block, names)}" if did_you_mean(block, names) else
                             f"; blocks: {', '.join(names)}"))
     i = names.index(block)
-    t = model.plan.checked.atoms[i].info.block.type_name
-    if t != "pid":
-        raise UsageError(f"gflow tune: '{block}' is a {t} block; tune works on a pid block "
-                         "(replace a PID written as a transfer function by 'type: pid')")
+    b = model.plan.checked.atoms[i].info.block
+    if not b.tuning_gains:
+        from .block import REGISTRY
+        tunable = sorted(n for n, cls in REGISTRY.items() if cls.tuning_gains)
+        raise UsageError(f"gflow tune: '{block}' is a {b.type_name} block, which has no gains to tune; tune works "
+                         f"on a block of type {' or '.join(tunable)} (replace a controller written as a "
+                         "transfer function by one of these)")
     return i
 
 
@@ -129,44 +125,44 @@ def _signal_key(model, name: str, what: str):
 
 
 def find_reference(model, i: int) -> str:
-    """The setpoint of the PID's loop: a source feeding a '+' input of the sum that drives it."""
+    """The set point of the tuned block's loop: its set-point input when it reads one apart
+    (Block.setpoint_input), else a source feeding a '+' input of the sum (Block.input_signs)
+    that drives it."""
     plan = model.plan
     atoms = plan.checked.atoms
     info = atoms[i].info
     from .linearize import signal_name
-    if info.params.get("setpoint_weighting"):
-        return signal_name(plan, atoms[i].drivers[0])
+    k = info.block.setpoint_input(info.params)
+    if k is not None:
+        return signal_name(plan, atoms[i].drivers[k])
     d = atoms[i].drivers[0]
     src = atoms[d[0]].info
-    if src.block.type_name == "sum":
-        for k, sign in enumerate(src.params.signs):
-            drv = atoms[d[0]].drivers[k]
-            if sign == "+" and not atoms[drv[0]].info.inputs:
-                return signal_name(plan, drv)
+    for k, sign in enumerate(src.block.input_signs(src.params) or ()):
+        drv = atoms[d[0]].drivers[k]
+        if sign > 0 and not atoms[drv[0]].info.inputs:
+            return signal_name(plan, drv)
     raise UsageError(f"gflow tune: cannot tell the reference of '{info.name}'s loop; name it with --reference "
                      "(e.g. --reference ref.y)")
 
 
 def find_limits(model, i: int, output_key) -> list[tuple[str, str, float, float]]:
-    """The output limits between the PID and the measured output: (text, signal, lower, upper)."""
+    """The output limits (Block.output_limits) of the tuned block and of the blocks between it and
+    the measured output: (text, signal, lower, upper)."""
     import networkx as nx
 
     from .linearize import signal_name
     plan = model.plan
     atoms = plan.checked.atoms
-    info = atoms[i].info
-    out = []
-    lo, hi = info.params.get("lower"), info.params.get("upper")
-    if lo is not None or hi is not None:
-        out.append((f"{info.name} (pid) output limits [{_g(lo) if lo is not None else '-inf'}, "
-                    f"{_g(hi) if hi is not None else 'inf'}] with {info.params.anti_windup} anti-windup",
-                    signal_name(plan, (i, 0)), -math.inf if lo is None else lo, math.inf if hi is None else hi))
     g = plan.graph
-    for j in sorted(nx.descendants(g, i)):
+    out = []
+    for j in [i] + sorted(nx.descendants(g, i)):
         a = atoms[j].info
-        if a.block.type_name == "saturation" and (j == output_key[0] or output_key[0] in nx.descendants(g, j)):
-            out.append((f"{a.name} (saturation) [{a.params.lower:g}, {a.params.upper:g}]",
-                        signal_name(plan, (j, 0)), a.params.lower, a.params.upper))
+        lim = a.block.output_limits(a.params)
+        if lim is None or (j != i and j != output_key[0] and output_key[0] not in nx.descendants(g, j)):
+            continue
+        out.append((f"{a.name} ({a.block.type_name}) {'output limits ' if j == i else ''}"
+                    f"[{_g(lim.lower)}, {_g(lim.upper)}]" + (f" with {lim.how}" if lim.how else ""),
+                    signal_name(plan, (j, 0)), float(lim.lower), float(lim.upper)))
     return out
 
 
@@ -187,13 +183,10 @@ class _Evaluator:
 
     def __init__(self, model, i: int, ref_name: str, out_name: str, method: str, bound: float, band: float,
                  limits=(), min_pm: float | None = None):
-        from .block import convert_params
         self.model, self.i, self.method, self.bound, self.band = model, i, method, bound, band
         atom = model.plan.checked.atoms[i]
         self.cls = type(atom.info.block)
-        self.block = atom.info.block
-        self.raw = {k: v.value for k, v in atom.spec.params.items()}
-        self.convert = convert_params
+        self.spec = atom.spec
         self.ref_name, self.out_name = ref_name, out_name
         self.limits = list(limits)
         self.min_pm = min_pm
@@ -206,20 +199,17 @@ class _Evaluator:
         self.margin_limit = math.inf  # with min_pm: margins only of candidates whose objective is below this
         from .batch import declared_values, resolve_targets
         self.name = atom.info.name
-        self.keys = GAINS
-        self.targets = resolve_targets(checked, [f"{self.name}.{k}" for k in GAINS])
+        self.keys = tuple(self.cls.tuning_gains)
+        self.targets = resolve_targets(checked, [f"{self.name}.{k}" for k in self.keys])
         self.base = {t.atom: declared_values(checked, t.atom) for t in self.targets}
 
     def params(self, gains: dict):
-        raw = dict(self.raw)
-        raw.update(gains)
-        p, problems = self.convert(self.cls, raw)
-        if problems:
-            raise UsageError("; ".join(f"{k}: {v}" for k, v in problems))
-        bad = list(self.block.validate(p))
-        if bad:
-            raise UsageError("; ".join(w for _, w, _ in bad))
-        return self.block.prepare(p)
+        """The block's prepared parameters with these gains (gflow.resolve, as the checker does)."""
+        from .resolve import resolve_spec
+        res = resolve_spec(self.spec, self.cls, name=self.name, overrides=gains)
+        if not res.ok:
+            raise UsageError(f"gflow tune: block '{self.name}': {res.text()}")
+        return res.info.params
 
     def small_signal(self, gains: dict):
         """(phase margin deg, gain margin, closed loop stable) broken at the PID's output; None if not linear."""
@@ -335,165 +325,6 @@ class _Evaluator:
         return e
 
 
-# --- the search: a few rounds, each one batch of candidates -----------------------------------
-
-def _lhs(rng, m: int, n: int) -> np.ndarray:
-    """m points of a Latin hypercube in [0, 1)^n: each coordinate's m strata hit once."""
-    return (np.argsort(rng.random((n, m)), axis=1).T + rng.random((m, n))) / m
-
-
-def _quadratic(X: np.ndarray) -> np.ndarray:
-    """The terms of a full quadratic in the columns of X: 1, x_a, x_a x_b (a <= b)."""
-    n = X.shape[1]
-    return np.stack([np.ones(len(X))] + [X[:, a] for a in range(n)]
-                    + [X[:, a] * X[:, b] for a in range(n) for b in range(a, n)], axis=1)
-
-
-def model_candidates(Z: np.ndarray, evals: list[Evaluation], center, w, bound: float, min_pm: float | None,
-                     rng, k: int = MODEL_CANDIDATES) -> list[np.ndarray]:
-    """Minimisers in the box of quadratic least-squares models of the log error integral, with the
-    overshoot (and phase margin) modelled too and kept within growing margins of their bounds."""
-    n = Z.shape[1]
-    need = (n + 1) * (n + 2)  # twice the model's coefficients
-    f = np.array([e.error_integral for e in evals])
-    ov = np.array([e.metrics.overshoot if e.metrics is not None else np.nan for e in evals])
-    near = np.all(np.abs(Z - center) <= 2 * w, axis=1)
-    inside = near & np.isfinite(f) & (f > 0) & np.isfinite(ov)
-    if inside.sum() < need:
-        return []
-    obj = np.array([e.objective for e in evals])
-    S = 2 * rng.random((SURROGATE_SAMPLES * 5, n)) - 1
-    Q = _quadratic(S)
-
-    def fit(mask, y):
-        """The model of y over the points in mask, the better half weighted more (a local fit), at S."""
-        rank = np.argsort(np.argsort(obj[mask]))
-        weight = np.where(rank < mask.sum() // 2, 1.0, 0.3)
-        A = _quadratic((Z[mask] - center) / w) * weight[:, None]
-        return Q @ np.linalg.lstsq(A, y[mask] * weight, rcond=None)[0]
-
-    pf, po = fit(inside, np.log(np.where(inside, f, 1.0))), fit(inside, ov)
-    pp = None
-    if min_pm is not None:  # the margins known (linearized, and not skipped as hopeless)
-        pm = np.array([(e.margins[0] if e.margins[2] else -90.0) if e.margins is not None else np.nan
-                       for e in evals])
-        known = inside & np.isfinite(pm)
-        if known.sum() >= need:
-            pp = fit(known, np.clip(np.nan_to_num(pm, nan=0.0), -90.0, 180.0))
-    out = []
-    for margin in np.linspace(0.0, 0.3, k):
-        ok = po <= bound * (1 - margin) - margin
-        if pp is not None:
-            ok &= pp >= min_pm * (1 + margin) + margin
-        if ok.any():
-            out.append(center + S[np.flatnonzero(ok)[np.argmin(pf[ok])]] * w)
-    return out
-
-
-def _distances(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Euclidean distances between the rows of A and of B (through one matrix product)."""
-    d2 = np.sum(A * A, axis=1)[:, None] + np.sum(B * B, axis=1)[None, :] - 2.0 * (A @ B.T)
-    return np.sqrt(np.maximum(d2, 0.0))
-
-
-def surrogate_candidates(Z: np.ndarray, objective: np.ndarray, center, sigma: float, m: int, rng,
-                         lo, hi) -> np.ndarray:
-    """m points chosen on a cubic radial-basis surrogate of log objective fitted to every run so far:
-    each the best of a weighted sum of the surrogate's value and closeness to the runs (and to the
-    points already chosen), the weight cycled from exploring to exploiting (Regis & Shoemaker's
-    stochastic RBF method); the candidates scored are perturbations of the best and points of the box."""
-    N, n = Z.shape
-    fin = np.isfinite(objective) & (objective > 0)
-    y = np.full(N, np.nan)
-    y[fin] = np.log(objective[fin])
-    top = np.nanmax(y) if fin.any() else 0.0
-    y = np.where(fin, y, top + 1.0)              # a failed run: worse than any that ran
-    y = np.minimum(y, np.median(y) + 2.0)        # so a few huge values do not flatten the rest
-    D = _distances(Z, Z)
-    P = np.hstack([np.ones((N, 1)), Z])
-    A = np.block([[D ** 3, P], [P.T, np.zeros((n + 1, n + 1))]])
-    coef = np.linalg.lstsq(A, np.concatenate([y, np.zeros(n + 1)]), rcond=None)[0]
-    lam, lin = coef[:N], coef[N:]
-    p = min(1.0, max(0.5, 2.0 / n))             # the share of coordinates each perturbation moves
-    C = np.vstack([center + sigma * rng.standard_normal((SURROGATE_SAMPLES, n))
-                   * (rng.random((SURROGATE_SAMPLES, n)) < p),
-                   lo + (hi - lo) * rng.random((SURROGATE_SAMPLES // 4, n))])
-    dC = _distances(C, Z)
-    value = dC ** 3 @ lam + lin[0] + C @ lin[1:]
-    value = (value - value.min()) / (np.ptp(value) + 1e-300)
-    dist = dC.min(axis=1)
-    out = []
-    for j in range(m):
-        wgt = SURROGATE_WEIGHTS[j % len(SURROGATE_WEIGHTS)]
-        near = 1 - (dist - dist.min()) / (np.ptp(dist) + 1e-300)
-        k = int(np.argmin(wgt * value + (1 - wgt) * near))
-        out.append(C[k])
-        dist = np.minimum(dist, np.sqrt(np.sum((C - C[k]) ** 2, axis=1)))
-    return np.array(out)
-
-
-def search_gains(ev: _Evaluator, start: Evaluation, start_gains: dict, free: list[str], settings,
-                 max_evals: int, *, batch: bool = True, progress=None) -> list[Evaluation]:
-    """Every evaluation of the search on the log gains (start first): ROUNDS batches of candidates.
-
-    Round 1: a Latin hypercube in a box of +-BOX about the diagram's log gains. Each later round:
-    a Latin hypercube in a box about the best so far (the box shrinks when the best stayed in its
-    middle and grows when it moved out, so a valley is followed) with the minimisers of quadratic
-    models fitted in that box, and, but in the last round, points chosen on a surrogate of all
-    runs so far (which also explores). Every round is one batched simulation (gflow.batch), so a
-    round of ~100 candidates costs several single runs, not ~100. max_evals caps the simulations (start
-    included); batch=False runs the same candidates one by one.
-    """
-    rng = np.random.default_rng(SEED)
-    n = len(free)
-    z0 = np.log([start_gains[k] for k in free])
-
-    def gains(z) -> dict:
-        g = dict(start_gains)
-        g.update({k: float(math.exp(v)) for k, v in zip(free, z)})
-        return g
-
-    Z, evals = [z0], [start]
-    center, w = z0.copy(), np.full(n, BOX)
-    sigma, best_so_far = BOX, start.objective
-    for r in range(ROUNDS):
-        room = max_evals - len(evals)
-        if room <= 0:
-            break
-        if r == 0:
-            cand = center + w * (2 * _lhs(rng, min(FIRST_ROUND, room), n) - 1)
-        else:
-            n_local = min(LOCAL_PER_ROUND, room)
-            n_global = min(GLOBAL_PER_ROUND, room - n_local)
-            if r == ROUNDS - 1:  # the last round refines: all its candidates about the best
-                n_local, n_global = n_local + n_global, 0
-            cand = center + w * (2 * _lhs(rng, n_local, n) - 1)
-            model = model_candidates(np.array(Z), evals, center, w, ev.bound, ev.min_pm, rng)[:n_local]
-            if model:
-                cand[len(cand) - len(model):] = model
-            if n_global:
-                objective = np.array([e.objective for e in evals])
-                cand = np.vstack([cand, surrogate_candidates(np.array(Z), objective, center, sigma, n_global, rng,
-                                                             z0 - REACH, z0 + REACH)])
-        candidates = [gains(z) for z in cand]
-        found = ev.many(candidates, settings) if batch else [ev(g, settings) for g in candidates]
-        Z += list(cand)
-        evals += found
-        best = min(range(len(evals)), key=lambda k: (not evals[k].feasible, evals[k].objective))
-        if evals[best].feasible:
-            ev.margin_limit = evals[best].objective
-        moved = np.abs(Z[best] - center) > 0.5 * w
-        w = np.where(moved, np.maximum(GROW * w, np.abs(Z[best] - center)), SHRINK * w)
-        center = Z[best]
-        if not evals[best].objective < best_so_far * (1 - 1e-3):
-            sigma *= 0.5  # no progress: the surrogate's perturbations look closer
-        best_so_far = min(best_so_far, evals[best].objective)
-        if progress:
-            progress(len(evals), evals[best])
-    return evals
-
-
-
 def _settings_text(s) -> str:
     s = s.resolved()
     step = f"step {s.step:g} s" if not s.tableau.adaptive else f"rtol {s.rtol:g}, max_step {s.max_step:g} s"
@@ -504,7 +335,8 @@ def tune(model, block: str, output: str, *, reference: str | None = None, oversh
          method: str = "itae", max_evals: int = DEFAULT_EVALS, search: dict | None = None,
          band: float = 0.02, min_phase_margin: float | None = None, progress=None,
          batch: bool = True) -> TuneResult:
-    """Tune the pid `block` of `model` (a gflow Model) for the step from `reference` to `output`.
+    """Tune the gains (its type's `tuning_gains`) of `block` in `model` (a gflow Model) for the step
+    from `reference` to `output`.
 
     progress(n, best), if given, hears after each round the simulations so far and the best
     evaluation; batch=False runs the same candidates one by one (as a check, or to compare).
@@ -514,15 +346,16 @@ def tune(model, block: str, output: str, *, reference: str | None = None, oversh
         raise UsageError(f"gflow tune: unknown method '{method}'; methods: {', '.join(METHODS)}")
     if not overshoot >= 0:
         raise UsageError("gflow tune: --overshoot must be >= 0 (percent)")
-    i = _pid_atom(model, block)
+    i = tuned_atom(model, block)
     out_key = _signal_key(model, output, "--output")
     ref = reference or find_reference(model, i)
     ref_key = _signal_key(model, ref, "--reference")
     from .linearize import signal_name
     ref_name, out_name = signal_name(model.plan, ref_key), signal_name(model.plan, out_key)
     p0 = model.plan.checked.atoms[i].info.params
-    start_gains = {k: float(getattr(p0, k)) for k in GAINS}
-    free = [k for k in GAINS if start_gains[k] != 0.0]
+    gains = model.plan.checked.atoms[i].info.block.tuning_gains
+    start_gains = {k: float(getattr(p0, k)) for k in gains}
+    free = [k for k in gains if start_gains[k] != 0.0]
     if not free:
         raise UsageError(f"gflow tune: every gain of '{block}' is 0; give starting gains (e.g. --set {block}.kp=1)")
     if any(start_gains[k] < 0 for k in free):
@@ -556,7 +389,8 @@ def tune(model, block: str, output: str, *, reference: str | None = None, oversh
     start_v = start if same else ev(start_gains, base)
     res = TuneResult(block, out_name, ref_name, method, overshoot, start_v, best, verified, searched,
                      time.perf_counter() - t0, [text for text, _, _, _ in limits], _settings_text(s_search),
-                     _settings_text(base), batches=ev.batches, batch_why=ev.batch_why)
+                     _settings_text(base), batches=ev.batches, batch_why=ev.batch_why,
+                     block_type=ev.cls.type_name, loop_at=signal_name(model.plan, (i, 0)))
     if verified.metrics is not None and verified.metrics.overshoot > overshoot + 1e-9:
         res.notes.append(f"the best gains overshoot {verified.metrics.overshoot:.3g} % > {overshoot:g} %: "
                          "the bound could not be met within the search (raise --max-evals or the bound)")
@@ -578,7 +412,7 @@ def tune(model, block: str, output: str, *, reference: str | None = None, oversh
 def format_result(res: TuneResult, diagram: str) -> str:
     from .metrics import metric_rows
     name = {"itae": "ITAE", "ise": "ISE", "iae": "IAE"}[res.method]
-    out = [f"tuning {res.block} (pid): minimise {name} of {res.reference} - {res.output} "
+    out = [f"tuning {res.block} ({res.block_type}): minimise {name} of {res.reference} - {res.output} "
            f"with overshoot <= {res.overshoot_bound:g} %"]
     if res.limits:
         out.append("limits honoured (they are in the simulated loop): " + "; ".join(res.limits))
@@ -592,7 +426,7 @@ def format_result(res: TuneResult, diagram: str) -> str:
     a, b = res.start, res.verified
     w = 34
     out.append(f"  {'':<{w}}{'diagram':>14}{'tuned':>14}")
-    for k in GAINS:
+    for k in a.gains:
         out.append(f"  {k:<{w}}{_g(a.gains[k]):>14}{_g(b.gains[k]):>14}")
     out.append(f"  {name:<{w}}{a.error_integral:>14.5g}{b.error_integral:>14.5g}")
     if a.metrics is not None and b.metrics is not None:
@@ -606,7 +440,7 @@ def format_result(res: TuneResult, diagram: str) -> str:
         for k, label in ((0, "phase margin, small signal [deg]"), (1, "gain margin, small signal")):
             va, vb = res.start_margins[k], res.tuned_margins[k]
             out.append(f"  {label:<{w}}{va:>14.5g}{vb:>14.5g}")
-        out.append(f"  (linearized at rest, loop broken at {res.block}.y; "
+        out.append(f"  (linearized at rest, loop broken at {res.loop_at}; "
                    + ("both closed loops stable)" if res.start_margins[2] and res.tuned_margins[2] else
                       "an UNSTABLE closed loop: it limit-cycles about the set point)"))
     for n in res.notes:

@@ -9,8 +9,10 @@ import struct
 import pytest
 
 from gflow.cli import main
-from gflow.draw import build, draw, factors, poly, _rows_for
-from gflow.draw_layout import EdgeSpec, NodeSpec, PortSpec, feedback_edges, layout
+from gflow.draw import build, draw
+from gflow.draw_geometry import EdgeSpec, NodeSpec, PortSpec
+from gflow.draw_layout import feedback_edges, layout
+from gflow.notation import factors, poly
 
 from test_linearize import PLANT, pid_loop, write
 
@@ -100,6 +102,25 @@ def test_svg_is_written(tmp_path):
     assert text.lstrip().startswith("<?xml") and "<svg" in text and len(text) > 5000
 
 
+def test_svg_text_is_text_placed_where_the_layout_puts_it(tmp_path):
+    """svg.fonttype none: each label is one <text> element a browser can search, not glyph paths."""
+    import xml.etree.ElementTree as ET
+    out = tmp_path / "d.svg"
+    lay = draw(pid_loop(tmp_path), str(out))
+    ns = {"svg": "http://www.w3.org/2000/svg"}
+    texts = {t.text: t for t in ET.parse(out).getroot().iterfind(".//svg:text", ns)}
+    for name in ("ref", "err", "pid", "sat", "beam", "transfer_function", "kp 6.55", "±12"):
+        assert name in texts, f"{name!r} is not a <text> of the SVG"
+    for name in ("ref", "pid", "beam"):  # a block's name sits centred above its box
+        b, t = lay.boxes[name], texts[name]
+        assert float(t.get("x")) == pytest.approx(b.x + b.w / 2, abs=0.5)
+        assert b.y <= float(t.get("y")) <= b.y + b.h
+    first = out.read_bytes()
+    assert b'id="DejaVuSans-' not in first  # no glyph outlines: matplotlib names them after the font
+    draw(pid_loop(tmp_path), str(out))
+    assert out.read_bytes() == first  # no date in it: the same diagram gives the same file
+
+
 def test_nested_loops_fan_out_and_dots(tmp_path):
     path = write(tmp_path, """
         ref:  {type: step}
@@ -176,9 +197,10 @@ def test_feedback_edges_are_the_back_edges_from_the_sources():
 
 
 def test_block_texts():
-    from gflow.block import Params
+    from gflow.block import REGISTRY, Params
     import numpy as np
-    rows = _rows_for("transfer_function", Params(num=np.array([337.5]), den=np.array([1.0, 8.1, 5994.0])))
+    icon = REGISTRY["transfer_function"]().icon(Params(num=np.array([337.5]), den=np.array([1.0, 8.1, 5994.0])))
+    rows = list(icon.rows)
     assert rows == [("frac", "337.5", "s² + 8.1 s + 5994")]
     assert poly([0.022, 6.55, -149.36]) == "0.022 s² + 6.55 s − 149.4"
     assert factors([-180.0, -4.05 + 77.3j, -4.05 - 77.3j]) == "(s + 180)(s² + 8.1 s + 5992)"

@@ -10,7 +10,8 @@ import pytest
 import gflow
 import gflow.batch
 from gflow import tuning
-from gflow.tuning import Evaluation, _Evaluator, _lhs, find_limits, model_candidates, surrogate_candidates, tune
+from gflow.tuning import Evaluation, _Evaluator, find_limits, tune
+from gflow.tuning_search import _lhs, model_candidates, surrogate_candidates
 
 from test_linearize import write
 
@@ -33,7 +34,7 @@ def loop(tmp_path, sim="{stop: 2.0, solver: rk4, step: 4.0e-3}", pid="kp: 0.3, k
 
 def evaluator(path, min_pm=None):
     model = gflow.load(path)
-    i = tuning._pid_atom(model, "pid")
+    i = tuning.tuned_atom(model, "pid")
     out = tuning._signal_key(model, "p.y", "--output")
     return model, _Evaluator(model, i, "ref.y", "p.y", "itae", 5.0, 0.02, find_limits(model, i, out), min_pm)
 
