@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 import gflow
-from gflow.analysis import analyze, format_report, plot_bode, plot_nyquist, plot_rlocus, plot_step, rlocus_data, step_data
+from gflow.analysis import analyze, format_report
+from gflow.analysis_plots import plot_bode, plot_nyquist, plot_rlocus, plot_step, rlocus_data, step_data
 from gflow.cli import main
 from gflow.linearize import linearize
 
-from test_linearize import G, PLANT, pid_loop, pid_tf, write
+from test_linearize import G, KD, KI, KP, N, PLANT, assert_same_poles, pid_loop, pid_tf, write
 
 
 def png_size(path) -> tuple[int, int]:
@@ -175,3 +176,48 @@ log: [p.y]
     assert rep.margins.gain == pytest.approx(gm, rel=1e-6)
     assert rep.margins.phase == pytest.approx(pm, rel=1e-6)
     assert "Pade approximant of order 5" in format_report(rep)
+
+
+def test_rounding_tolerance_puts_exact_zeros_at_zero_and_keeps_small_values():
+    from gflow.analysis import _exact, rounding_tolerance
+    A = 1000.0 * np.array([[1.0, 1.0], [1.0, 1.0]])  # eigenvalues 0 and 2000 exactly
+    tol = rounding_tolerance(A)
+    assert tol == pytest.approx(2 * np.finfo(float).eps * 2000.0)
+    vals = sorted((_exact(v, tol) for v in np.linalg.eigvals(A)), key=abs)
+    assert vals[0] == 0 and vals[1] == pytest.approx(2000.0)
+    small = np.diag([1e-10, 1000.0])  # 1e-10 is far above eps * 1000: a real eigenvalue, kept
+    assert _exact(np.linalg.eigvals(small)[0], rounding_tolerance(small)) == 1e-10
+
+
+def test_a_sampled_pids_extra_state_is_a_pole_and_a_zero_at_exactly_z_0(tmp_path):
+    """The sampled PID's third state (the previous error) adds a z = 0 pole cancelled by a z = 0 zero;
+    eig and the zeros give them as 1e-17 and 1e-13: they print as 0, the rest as python-control's loop."""
+    T = 0.01
+    model = gflow.load(pid_loop(tmp_path), set={"pid.sample_time": T})
+    rep = analyze(linearize(model, "ref.y", "beam.y"))
+    z = control.tf([1.0, 0.0], [1.0], T)
+    C = KP + KI * T * z / (z - 1) + KD * N * (z - 1) / ((1 + N * T) * z - 1)  # backward Euler (blocks/control.py)
+    cl = control.feedback(C * control.c2d(G, T, "zoh"), 1)
+    at_zero = [p for p in rep.poles if abs(p.value) < 1e-6]
+    assert len(at_zero) == 1 and at_zero[0].value == 0 and math.isinf(at_zero[0].wn)
+    assert_same_poles([p.value for p in rep.poles if p not in at_zero], control.poles(cl), rtol=1e-6)
+    assert [zz for zz in rep.zeros if abs(zz) < 1e-6] == [0]
+    assert_same_poles([zz for zz in rep.zeros if zz != 0], control.zeros(cl), rtol=1e-6)
+    text = format_report(rep)
+    pole_line = next(line for line in text.splitlines() if "deadbeat" in line)
+    assert pole_line.split()[0] == "0"
+    assert "zeros (z): 0, " in text
+    tf_line = next(line for line in text.splitlines() if "transfer function:" in line)
+    assert "e-1" not in tf_line  # no 1e-14 coefficients left from rounding
+
+
+def test_an_integrators_pole_prints_wn_0_and_no_damping(tmp_path):
+    path = write(tmp_path, "ref: {type: step}\nint: {type: integrator}", "- ref -> int")
+    rep = analyze(linearize(gflow.load(path), "ref.y", "int.y"))
+    (p,) = rep.poles
+    assert p.value == 0 and p.wn == 0 and math.isnan(p.damping)
+    with np.errstate(invalid="ignore"):  # control divides 0 by 0 for it
+        _, zeta, _ = control.damp(control.tf([1], [1, 0]), doprint=False)
+    assert math.isnan(zeta[0])  # python-control's damping of s = 0 is undefined too
+    line = next(line for line in format_report(rep).splitlines() if "integrator: s = 0" in line)
+    assert line.split()[:3] == ["0", "-", "0"]
