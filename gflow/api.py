@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from .budget import StepGuard, refuse_work
 from .check import CheckedDiagram, check_diagram
 from .compile import CompiledSystem, compile_plan
 from .errors import DiagnosticSink, Pos
@@ -21,8 +22,6 @@ from .plan import ExecutionPlan, build_plan
 from .results import Result
 from .settings import SimSettings, replace_settings
 from .simulate import simulate
-
-SETTING_NAMES = ("stop", "start", "solver", "step", "min_step", "max_step", "rtol", "atol", "output_step")
 
 
 def apply_sets(diagram: Diagram, sets: dict[str, Any], sink: DiagnosticSink, target: str = "simulation") -> None:
@@ -71,13 +70,15 @@ class Model:
     def settings(self) -> SimSettings:
         return self.checked.settings
 
-    def run(self, progress=None, **overrides) -> Result:
+    def run(self, progress=None, *, force: bool = False, **overrides) -> Result:
         """Simulate; overrides as in the diagram's `simulation:` section; progress(t, stats) hears
-        where a long run is (every 2,048 accepted steps)."""
+        where a long run is (every 2,048 accepted steps). A run past the limits of gflow.budget
+        (steps, logged values, states) raises DiagramError before it starts, unless force."""
         s = self.settings
         if overrides:
             s = replace_settings(s, **overrides)  # checked as the file's settings are: DiagramError
-        result = simulate(self.system, s, progress=progress)
+        refuse_work(self.plan, s, force=force)
+        result = simulate(self.system, s, progress=StepGuard(progress, force=force))
         result.units = {k: u for k, u in self.checked.units.items() if k in result.data}
         return result
 

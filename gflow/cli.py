@@ -4,14 +4,24 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 
 from .commands import COMMANDS
-from .errors import DiagramError, GflowError
+from .errors import DiagramError, GflowError, did_you_mean
+
+
+_INVALID_CHOICE_RE = re.compile(r"invalid choice: '(?P<word>[^']*)' \(choose from (?P<choices>.*)\)$")
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # usage mistakes exit 2 with the usage line, as argparse does
+        m = _INVALID_CHOICE_RE.search(message)
+        if m is not None:  # a command or a choice misspelt: did you mean, as for every name gflow checks
+            choices = [c.strip().strip("'") for c in m["choices"].split(",")]
+            hint = did_you_mean(m["word"], choices)
+            message = message[:m.start()] + f"invalid choice: '{m['word']}'" + (
+                f"; {hint}" if hint else f" (choose from {', '.join(choices)})")
         self.print_usage(sys.stderr)
         self.exit(2, f"{self.prog}: error: {message}\n")
 
@@ -23,13 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"gflow {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:
-        try:
-            mod = importlib.import_module(f"gflow.commands.{name}")
-        except ModuleNotFoundError as e:
-            if e.name == f"gflow.commands.{name}":
-                continue  # a command not written yet
-            raise
-        mod.register(sub)
+        importlib.import_module(f"gflow.commands.{name}").register(sub)
     return parser
 
 

@@ -49,7 +49,7 @@ def test_mass_spring_damper_matches_the_analytic_step_response():
 
 
 def test_subsystem_loop_matches_python_control():
-    control = pytest.importorskip("control")
+    import control
     r = gflow.load(path("subsystem_loop.yaml")).run()
     pi = control.tf([1.5, 3.0], [1.0, 0.0])
     plant = control.tf([2.0], [1.0, 1.0])

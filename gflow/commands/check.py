@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from .common import add_set_option, add_setting_options, add_target_options, parse_sets, settings_from
+from .common import (add_force_option, add_set_option, add_setting_options, add_target_options, parse_sets,
+                     settings_from)
 
 
 def register(sub) -> None:
@@ -15,6 +16,7 @@ def register(sub) -> None:
     add_setting_options(p)
     add_set_option(p)
     add_target_options(p)
+    add_force_option(p)
     p.add_argument("--plan", action="store_true", help="also print the execution plan")
     p.add_argument("--code", action="store_true",
                    help="also print the generated code of a single run (which blocks are fused as float "
@@ -24,6 +26,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from .. import api
+    from ..budget import work_diagnostics
     from ..errors import DiagnosticSink, format_diagnostics
 
     sets = parse_sets(args.sets)
@@ -33,10 +36,11 @@ def run(args) -> int:
         diagram, checked, plan = api.check(path, target=args.target, settings=settings_from(args), set=sets,
                                            sink=sink)
         if args.target == "hardware":
-            check_hardware = _optional("gflow.hardware_check", "check_hardware")
-            if check_hardware is not None:  # swaps' ports, devices, pins; the blocks are checked above
-                check_hardware(checked, sink, device_overrides=dict(
-                    d.split("=", 1) for d in args.devices if "=" in d), diagram=diagram)
+            from ..hardware_check import check_hardware  # swaps' ports, devices, pins; the blocks are checked above
+            check_hardware(checked, sink, device_overrides=dict(
+                d.split("=", 1) for d in args.devices if "=" in d), diagram=diagram)
+        if plan is not None and not sink.has_errors and args.target == "simulation":  # what a run refuses
+            sink.extend(work_diagnostics(plan, checked.settings, force=args.force))
         if sink.items:
             print(format_diagnostics(sink.items), file=sys.stderr)
         if sink.has_errors:
@@ -52,13 +56,3 @@ def run(args) -> int:
                 print(f"# --- {name} ---\n{src}")
     return status
 
-
-def _optional(module: str, name: str):
-    """module.name, or None when that part of gflow is not installed (a missing module, not a bug in one)."""
-    import importlib
-    try:
-        return getattr(importlib.import_module(module), name)
-    except ModuleNotFoundError as e:
-        if e.name != module:
-            raise
-        return None

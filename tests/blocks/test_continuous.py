@@ -135,7 +135,7 @@ def test_first_order_step_is_one_minus_exp():
 
 
 def test_paper_plant_step_matches_python_control():
-    control = pytest.importorskip("control")
+    import control
     r = run(diagram(f"""
         u: {{type: step}}
         beam: {{type: transfer_function, num: {PLANT_NUM}, den: {PLANT_DEN}}}
@@ -180,7 +180,7 @@ def test_transfer_function_linearize_is_exact():
 # --- zpk ----------------------------------------------------------------------------------------
 
 def test_zpk_of_the_paper_plant_equals_the_transfer_function():
-    control = pytest.importorskip("control")
+    import control
     poles = np.roots(PLANT_DEN)
     text = ", ".join(f"'{p.real:.17g}{p.imag:+.17g}j'" for p in poles)
     r = run(diagram(f"""
@@ -200,7 +200,7 @@ def test_zpk_reads_printed_poles_as_a_real_system():
 
 
 def test_zpk_biproper_with_zeros():
-    control = pytest.importorskip("control")
+    import control
     r = run(diagram("""
         u: {type: step}
         g: {type: zpk, zeros: [-2, '-1+3j', '-1-3j'], poles: [-1, -5, -10], gain: 0.5}
@@ -222,7 +222,7 @@ def test_zpk_validation():
 # --- state space ----------------------------------------------------------------------------------
 
 def test_state_space_matches_lsim_with_initial_state():
-    signal = pytest.importorskip("scipy.signal")
+    from scipy import signal
     # mass-spring-damper m x'' + c x' + k x = F: m = 1, c = 0.4, k = 9; output the position
     a, b, c = [[0, 1], [-9, -0.4]], [[0], [1]], [[1, 0]]
     r = run(diagram(f"""
@@ -244,7 +244,7 @@ def test_state_space_flat_b_is_a_column_and_d_gives_feedthrough():
 
 
 def test_state_space_vector_signals_match_python_control():
-    control = pytest.importorskip("control")
+    import control
     # ss1 has one input and two outputs (y a vector of 2); ss2 takes that vector (b: 2 columns)
     a1, b1, c1 = [[-1, 0], [0, -2]], [[1], [1]], [[1, 0], [0, 1]]
     a2, b2, c2, d2 = [[-3]], [[1, 2]], [[1]], [[0.5, -0.25]]

@@ -51,7 +51,7 @@ def test_pid_feedthrough_follows_its_gains():
 
 
 def test_closed_maglev_pid_loop_matches_python_control():
-    control = pytest.importorskip("control")
+    import control
     n = 1e4
     r = run(loop(f"{{type: pid, kp: {KP}, ki: {KI}, kd: {KD}, n: {n}}}", stop=1.0, solver="rk45",
                  rtol=1e-8, atol=1e-10, output_step=1e-3))
@@ -287,7 +287,7 @@ def test_sampled_pid_follows_its_difference_equation(limits):
 
 
 def test_sampled_pid_equals_its_z_transfer_function():
-    signal = pytest.importorskip("scipy.signal")
+    from scipy import signal
     kp, ki, kd, n, Ts = 1.5, 4.0, 0.05, 30.0, 0.02
     b = make("pid", kp=kp, ki=ki, kd=kd, n=n, sample_time=Ts)
     A, B, C, D = b.block.linearize(b.params)
@@ -304,7 +304,7 @@ def test_sampled_pid_equals_its_z_transfer_function():
 def test_sampled_pid_on_the_beam_equals_the_zoh_discretised_loop():
     # a sampled controller on the continuous beam: at the hits the loop is exactly the
     # zero-order-hold discretisation of the plant in feedback with the PID's z-transfer function
-    control = pytest.importorskip("control")
+    import control
     Ts, n = 1e-3, 1e4
     r = run(loop(f"{{type: pid, kp: {KP}, ki: {KI}, kd: {KD}, n: {n}, sample_time: {Ts}}}", stop=1.0,
                  output_step=Ts, **TIGHT))
@@ -353,7 +353,7 @@ PAPER_COMPENSATOR = dict(kc=11.0, lead_zero=-180.0, lead_pole=-750.0, lag_zero=-
 
 
 def test_lead_lag_forms_agree_and_equal_the_paper_compensator():
-    control = pytest.importorskip("control")
+    import control
     tau = dict(kc=11.0, tau_lead=1 / 180, alpha=180 / 750, tau_lag=1000.0, beta=10.0)  # exactly eq. 15
     text = lambda d: "{type: lead_lag, " + ", ".join(f"{k}: {v!r}" for k, v in d.items()) + "}"  # noqa: E731
     r = run(diagram(f"""
@@ -380,7 +380,7 @@ def test_lead_lag_printed_time_constants_round_to_the_printed_compensator():
 
 
 def test_lead_only_and_the_lead_lag_loop_match_python_control():
-    control = pytest.importorskip("control")
+    import control
     s = control.tf("s")
     r = run(loop("{type: lead_lag, kc: 11, lead_zero: -180, lead_pole: -750, lag_zero: -0.001, lag_pole: -0.0001}",
                  stop=0.3, output_step=1e-4, **TIGHT))

@@ -79,7 +79,7 @@ def test_zero_order_holds_feeding_continuous_plants_at_two_rates():
 
 
 def test_discrete_transfer_function_matches_dlsim():
-    signal = pytest.importorskip("scipy.signal")
+    from scipy import signal
     num, den = [0.5, 0.2], [1.0, -1.2, 0.5]
     r = run(diagram(f"""
         u: {{type: sine, frequency: 0.8}}
@@ -91,7 +91,7 @@ def test_discrete_transfer_function_matches_dlsim():
 
 
 def test_biproper_discrete_transfer_function_has_feedthrough():
-    signal = pytest.importorskip("scipy.signal")
+    from scipy import signal
     num, den = [2.0, 0.5, -0.1], [1.0, -0.3, 0.02]
     r = run(diagram(f"""
         u: {{type: sine, frequency: 0.8}}
@@ -103,7 +103,7 @@ def test_biproper_discrete_transfer_function_has_feedthrough():
 
 
 def test_discrete_state_space_matches_dlsim_with_initial_state():
-    signal = pytest.importorskip("scipy.signal")
+    from scipy import signal
     a, b, c, d = [[0.9, 0.2], [-0.1, 0.7]], [[0.0], [1.0]], [[1.0, 0.5]], [[0.25]]
     r = run(diagram(f"""
         u: {{type: sine, frequency: 0.8}}

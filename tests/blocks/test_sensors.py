@@ -32,7 +32,7 @@ def test_linear_calibration_between_nodes_and_extrapolated():
 
 
 def test_pchip_matches_scipy_inside_the_table():
-    interpolate = pytest.importorskip("scipy.interpolate")
+    from scipy import interpolate
     v = np.linspace(0.93, 2.51, 1001)
     np.testing.assert_allclose(call(make("hall_calibration", method="pchip"), v),
                                interpolate.PchipInterpolator(V, Y_MM)(v), rtol=0, atol=1e-12)
