@@ -101,7 +101,7 @@ def firmware_costs(uart_log: Path, baud: int) -> dict[int, list[tuple[float, flo
         code = cmd[4][1] << 8 | cmd[5][1]
         args = [b for _, b in cmd[6:-1]]
         if code not in (CMD_ANALOG_READ, CMD_PWM_SET_DUTY, CMD_EXCHANGE) or args == [0, 0]:
-            continue                                # session set-up, the exchange probe
+            continue                                # session set-up, an empty exchange
         processing = resp[0][0] - cmd[-1][0]
         stretch = resp[-1][0] - resp[0][0] - (len(resp) - 1) * bt
         costs.setdefault(code, []).append((processing / F_CPU, stretch / F_CPU))
@@ -115,7 +115,7 @@ def measure(baud: int, seconds: float, workdir: Path) -> list[dict]:
     results = []
     with simnano.SimulatedNano(adc={0: 2.5}, uart_log=log, stderr_path=workdir / f"harness_{baud}.log") as board:
         with LinxClient.open(board.port, boot_wait_s=0, negotiate_baud=baud if baud != 9600 else False,
-                             timeout_s=1.0) as nano:
+                             timeout_s=1.0, frame_gap_s=0.05) as nano:    # simavr may lag mid-answer
             for mode, frames in (("plain LINX", PLAIN), ("0xFC00", CUSTOM)):
                 def cycle(duty: int) -> None:
                     if mode == "plain LINX":

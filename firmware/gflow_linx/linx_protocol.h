@@ -82,7 +82,11 @@
 #define LINX_API_MAJOR 3
 #define LINX_API_MINOR 0
 #define LINX_API_SUBMINOR 0
-#define LINX_DEVICE_NAME "Arduino Nano 328"  /* sent with its trailing NUL: 17 bytes */
+/* The device name says which firmware this is: stock LINX answers "Arduino Nano 328"; gflow's
+ * appends "(gflow N)", N = GFLOW_FIRMWARE_VERSION. A host sends gflow's custom command only to a
+ * board whose name says so: stock LINX crashes on a custom command it has not registered. */
+#define GFLOW_FIRMWARE_VERSION 1
+#define LINX_DEVICE_NAME "Arduino Nano 328 (gflow 1)"  /* sent with its trailing NUL: 27 bytes */
 #define LINX_AI_REF_UV 5000000UL      /* default reference: AVcc = 5 V */
 #define LINX_AI_RESOLUTION_BITS 10
 #define LINX_NUM_DIO 14               /* digital channels 0..13 */

@@ -351,10 +351,13 @@ void testIdentity() {
   CHECK_BYTES(rig.exchange(command(0x0102, LINX_CMD_SYNC)), response(0x0102, 0));
   CHECK_BYTES(rig.exchange(command(0xABCD, LINX_CMD_GET_API_VERSION)),
               response(0xABCD, 0, Bytes{3, 0, 0}));
-  Bytes name = {'A', 'r', 'd', 'u', 'i', 'n', 'o', ' ', 'N', 'a', 'n', 'o', ' ', '3', '2', '8', 0};
+  // The stock name, then " (gflow N)": how a host tells this firmware from stock LINX.
+  const char* text = "Arduino Nano 328 (gflow 1)";
+  Bytes name(text, text + strlen(text) + 1);
   Bytes r = rig.exchange(command(7, LINX_CMD_GET_DEVICE_NAME));
   CHECK_BYTES(r, response(7, 0, name));
-  CHECK(r.size() == 23);
+  CHECK(r.size() == 33);
+  CHECK(GFLOW_FIRMWARE_VERSION == 1);
   CHECK_BYTES(rig.exchange(command(8, LINX_CMD_GET_AI_REF)),
               response(8, 0, Bytes{0x00, 0x4C, 0x4B, 0x40}));
   // Extra arguments on a command that takes none are ignored, as stock LINX does.

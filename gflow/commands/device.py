@@ -24,18 +24,23 @@ def register(subparsers) -> argparse.ArgumentParser:
                                                      "coil volts (D9 - D10, 12 V), outport y = Hall volts on A0 "
                                                      "(default: the seed paper's beam)")
     s.add_argument("--offset-mm", type=float, default=None, help="the beam's operating point (default 1.0)")
-    s.add_argument("--no-custom-command", action="store_true",
-                   help="answer gflow's 0xFC00 exchange with status 1, like stock LINX firmware")
+    s.add_argument("--firmware", choices=("stock", "gflow"), default=None,
+                   help="what the board runs: stock LINX (default, what a LabVIEW lab's Nano carries: no answer "
+                        "and a restart on a custom command, RAM lost at each disconnect) or gflow's firmware "
+                        "(firmware/: the 0xFC00 exchange)")
+    s.add_argument("--no-custom-command", action="store_true", help=argparse.SUPPRESS)  # = --firmware stock
     s.add_argument("--fault", action="append", default=[], metavar="KIND=VALUE",
                    help="inject faults: drop=P, corrupt=P (per byte), stall=SECONDS[@START_S], "
-                        "disconnect=AFTER_S, seed=N; repeatable")
+                        "disconnect=AFTER_S, refuse-pwm=STATUS, seed=N; repeatable")
     s.set_defaults(func=run)
 
     i = sub.add_parser("info", help="open a session and print what the board reports",
                        description="Open a LINX session as LabVIEW does and print the board's id, name, API "
                                    "version, baud, AI reference and channel lists.")
     i.add_argument("url", help="a device path (/dev/ttyUSB0) or pyserial URL (socket://127.0.0.1:5555)")
-    i.add_argument("--baud", type=int, default=9600, help="the rate to open at (default 9600)")
+    i.add_argument("--baud", type=int, default=9600,
+                   help="the rate to open at (default 9600, where a LINX listener starts; a board left at its "
+                        "maximum by an earlier session is found there too)")
     i.add_argument("--no-negotiate", action="store_true", help="stay at --baud instead of the board's maximum")
     i.add_argument("--boot-wait", type=float, default=None, metavar="S",
                    help="seconds to wait after opening (default: 2 for a device path, 0 for a URL or pty)")
@@ -65,6 +70,9 @@ def _serve(args) -> int:
 
     if args.plant and args.offset_mm is not None:
         raise UsageError("--offset-mm sets the built-in beam's operating point; with --plant the diagram has its own")
+    if args.no_custom_command and args.firmware == "gflow":
+        raise UsageError("--no-custom-command is --firmware stock; it contradicts --firmware gflow")
+    firmware = args.firmware or "stock"
     if args.baud not in SUPPORTED_BAUDS:
         raise UsageError(f"--baud {args.baud}: a Nano listener runs at one of {', '.join(map(str, SUPPORTED_BAUDS))}")
     faults = Faults()
@@ -85,7 +93,7 @@ def _serve(args) -> int:
         plant = BeamPlant() if args.offset_mm is None else BeamPlant(offset_mm=args.offset_mm)
     try:
         board = VirtualNano(listen=args.listen, baud=args.baud, latency_ms=args.latency_ms, plant=plant,
-                            custom_command=not args.no_custom_command, faults=faults).start()
+                            firmware=firmware, faults=faults).start()
     except ValueError as exc:
         raise UsageError(f"--listen {args.listen}: {exc}") from None
     except OSError as exc:
@@ -129,8 +137,11 @@ def _ranges(values) -> str:
 
 
 def _info(args) -> int:
+    from gflow.errors import UsageError
     from gflow.hardware.client import LinxClient
 
+    if args.baud <= 0:
+        raise UsageError(f"--baud {args.baud}: a baud rate is a positive number, e.g. 9600 or 115200")
     with LinxClient.open(args.url, args.baud, boot_wait_s=args.boot_wait, negotiate_baud=not args.no_negotiate,
                          timeout_s=args.timeout) as nano:
         info = nano.info
@@ -140,6 +151,7 @@ def _info(args) -> int:
         rows = [
             ("port", f"{info.url}"),
             ("name", info.name),
+            ("firmware", info.firmware),
             ("device id", f"family 0x{family:02X}, id 0x{dev:02X}" + (f" ({known})" if known else "")),
             ("LINX API", ".".join(map(str, info.api_version))),
             ("baud", f"{info.baud} (board maximum {info.max_baud}; opened at {args.baud})"),
@@ -148,7 +160,7 @@ def _info(args) -> int:
         rows += [(f"{kind.upper()} channels", _ranges(chans)) for kind, chans in info.channels.items()]
         rows += [(f"{kind.upper()} channels", _ranges(chans)) for kind, chans in extra.items()]
         rows.append(("gflow 0xFC00", {True: "supported (one frame a control cycle)",
-                                      False: "not supported (plain LINX: two frames a control cycle)",
+                                      False: "not used (plain LINX: two frames a control cycle)",
                                       None: "not asked"}[info.exchange_supported]))
         rows.append(("link", nano.stats.summary()))
         width = max(len(k) for k, _ in rows)

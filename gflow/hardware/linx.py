@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from typing import Iterable, NamedTuple, Sequence
 
 from gflow.errors import LinxProtocolError
@@ -46,6 +47,24 @@ CMD_PWM_SET_FREQUENCY = 0x0082   # not implemented on the Nano: status 1
 CMD_PWM_SET_DUTY = 0x0083
 CMD_CUSTOM_FIRST = 0xFC00
 CMD_GFLOW_EXCHANGE = 0xFC00      # gflow: set PWM duties, then read analog channels, one frame
+
+# --- which firmware a board runs (its answer to get device name) ------------------------------
+# Stock LINX on a Nano answers STOCK_NANO_NAME; gflow's firmware (firmware/) appends
+# "(gflow N)". Stock LINX dispatches every command >= 0xFC00 through a table it never fills: an
+# unregistered custom command jumps through a null pointer and restarts the sketch, with no
+# answer. So 0xFC00 goes only to a board whose name announces gflow's firmware.
+STOCK_NANO_NAME = "Arduino Nano 328"
+GFLOW_FIRMWARE_VERSION = 1
+GFLOW_NANO_NAME = f"{STOCK_NANO_NAME} (gflow {GFLOW_FIRMWARE_VERSION})"
+_GFLOW_NAME = re.compile(r"\(gflow (\d+)\)")
+
+
+def gflow_firmware_version(name: str) -> int | None:
+    """The version of gflow's firmware a device name announces ('... (gflow 1)' -> 1), or None
+    for any other firmware (stock LINX among them)."""
+    m = _GFLOW_NAME.search(name)
+    return int(m.group(1)) if m else None
+
 
 # Channel-list commands by the kind names the client accepts.
 CHANNEL_LIST_COMMANDS = {
@@ -237,6 +256,18 @@ class FrameReader:
     @property
     def buffered(self) -> int:
         return len(self._buf)
+
+    def missing(self) -> int:
+        """Bytes still to come of a frame whose start has arrived (0 when none is begun).
+
+        Call after next_frame() returned None: the buffer then holds nothing, a lone start
+        byte, or the start of one plausible frame."""
+        buf = self._buf
+        if not buf or buf[0] != SOF:
+            return 0
+        if len(buf) < 2:
+            return self._min - 1
+        return max(0, buf[1] - len(buf))
 
     def bytes_needed(self) -> int:
         """How many more bytes complete the frame being assembled (at least 1)."""

@@ -61,6 +61,20 @@ def _check_scheme(scheme: str, url: str, name: str | None) -> None:
                             device=name, code=E_BAD_URL) from exc
 
 
+def usb_latency_s(path: str, sysfs: str = "/sys/bus/usb-serial/devices") -> float:
+    """How long the USB adapter behind a device path may hold received bytes: its latency
+    timer where the driver exposes one (FTDI's ftdi_sio: latency_timer, 16 ms by default), else
+    0. Follows links such as /dev/serial/by-id/...; 0 for URLs and ptys."""
+    if url_scheme(path) is not None:
+        return 0.0
+    name = os.path.basename(os.path.realpath(path))
+    try:
+        with open(os.path.join(sysfs, name, "latency_timer")) as f:
+            return int(f.read().strip()) / 1000.0
+    except (OSError, ValueError):
+        return 0.0
+
+
 def available_ports() -> list[str]:
     from serial.tools import list_ports
     return sorted(p.device for p in list_ports.comports())

@@ -9,82 +9,22 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import Callable
 
 from gflow.hardware import linx
 from gflow.hardware.endpoints import PtyEndpoint, TcpEndpoint
+from gflow.hardware.faults import Faults, parse_fault
+from gflow.hardware.nano_commands import (ADC_CONVERSION_S, AI_REFERENCE_UV, API_VERSION, CHANNELS,  # noqa: F401
+                                          DEVICE_FAMILY, DEVICE_ID, DEVICE_NAME, DEVICE_NAMES, FIRMWARES,
+                                          FIXED_ANSWERS, HISTORY_LIMIT, MAX_AI_PER_FRAME, MAX_BAUD,
+                                          SUPPORTED_BAUDS, NanoCommands)
 from gflow.hardware.plants import BeamPlant, Plant
+from gflow.hardware.stock_linx import STOCK_HEAP_BYTES, ListenerHeap
 
-# What a Nano 328 with LINX firmware reports (shared/LINX.md, LinxArduinoNano328.cpp).
-DEVICE_FAMILY = 0x02
-DEVICE_ID = 0x05
-API_VERSION = (3, 0, 0)
-DEVICE_NAME = b"Arduino Nano 328\0"
-AI_REFERENCE_UV = 5_000_000
-MAX_BAUD = 115200
-SUPPORTED_BAUDS = (300, 600, 1200, 2400, 4800, 9600, 14400, 19200, 28800, 31250, 38400, 57600, 115200)
-CHANNELS = {
-    "dio": tuple(range(14)), "ai": tuple(range(8)), "ao": (), "pwm": (3, 5, 6, 9, 10, 11),
-    "qe": (), "uart": (0,), "i2c": (0,), "spi": (0,), "can": (),
-}
-ADC_CONVERSION_S = 104e-6       # one 10-bit conversion at the Arduino core's ADC clock
+__all__ = ["VirtualNano", "Faults", "parse_fault", "ADC_CONVERSION_S", "SUPPORTED_BAUDS", "CHANNELS", "FIRMWARES"]
+
 IDLE_POLL_S = 0.05              # longest the board thread sleeps without looking at stop()
 SPIN_S = 200e-6                 # an answer due sooner than this is waited for by spinning
-HISTORY_LIMIT = 100_000
-MAX_AI_PER_FRAME = 45           # the most 10-bit values an answer of at most 64 bytes holds
-
-# Commands whose answer is always the same: status 0 and these data bytes.
-FIXED_ANSWERS = {
-    linx.CMD_SYNC: b"",
-    linx.CMD_GET_DEVICE_ID: bytes((DEVICE_FAMILY, DEVICE_ID)),
-    linx.CMD_GET_API_VERSION: bytes(API_VERSION),
-    linx.CMD_GET_MAX_BAUD: linx.encode_u32(MAX_BAUD),
-    linx.CMD_DISCONNECT: b"",
-    linx.CMD_GET_DEVICE_NAME: DEVICE_NAME,
-    linx.CMD_GET_AI_REFERENCE: linx.encode_u32(AI_REFERENCE_UV),
-    **{cmd: bytes(CHANNELS[kind]) for kind, cmd in linx.CHANNEL_LIST_COMMANDS.items()},
-}
-
-
-@dataclass
-class Faults:
-    """Faults a virtual board injects: per-byte drop/corrupt probabilities (both directions),
-    a stall of stall_s seconds starting stall_at_s after start, an unplug after disconnect_after_s."""
-
-    drop_rate: float = 0.0
-    corrupt_rate: float = 0.0
-    stall_at_s: float | None = None
-    stall_s: float = 0.0
-    disconnect_after_s: float | None = None
-    seed: int | None = 0
-
-
-def parse_fault(text: str, faults: Faults | None = None) -> Faults:
-    """'drop=0.01', 'corrupt=0.001', 'stall=2@5' (2 s from t=5 s), 'disconnect=30', 'seed=7'."""
-    faults = faults or Faults()
-    kind, sep, value = text.partition("=")
-    kinds = ("drop", "corrupt", "stall", "disconnect", "seed")
-    if not sep or kind not in kinds:
-        raise ValueError(f"'{text}': expected one of {', '.join(k + '=...' for k in kinds)}")
-    try:
-        if kind in ("drop", "corrupt"):
-            rate = float(value)
-            if not 0.0 <= rate <= 1.0:
-                raise ValueError
-            setattr(faults, f"{kind}_rate", rate)
-        elif kind == "stall":
-            length, _, start = value.partition("@")
-            faults.stall_s, faults.stall_at_s = float(length), float(start or 0.0)
-        elif kind == "disconnect":
-            faults.disconnect_after_s = float(value)
-        else:
-            faults.seed = int(value)
-    except ValueError:
-        hint = {"drop": "a probability 0..1", "corrupt": "a probability 0..1", "stall": "SECONDS[@START_S]",
-                "disconnect": "seconds after start", "seed": "an integer"}[kind]
-        raise ValueError(f"'{text}': {kind} takes {hint}") from None
-    return faults
 
 
 def _reduce_timer_slack() -> None:
@@ -95,8 +35,16 @@ def _reduce_timer_slack() -> None:
         libc.prctl(29, 1000, 0, 0, 0)   # PR_SET_TIMERSLACK, nanoseconds; failure is harmless
 
 
-class VirtualNano:
+class VirtualNano(NanoCommands):
     """A LINX Nano answering on a pty or TCP port from a background thread.
+
+    firmware: "gflow" (gflow's firmware: the device name says "(gflow 1)", 0xFC00 is its
+    exchange, disconnect restarts the link at 9600) or "stock" (stock LINX as it really is: an
+    unregistered custom command, 0xFC00 included, gets no answer and restarts the sketch,
+    UART back at the starting rate, PWM and pin levels kept; each listener restart, at every
+    disconnect, leaks two 64-byte buffers out of heap_bytes, and the restart that finds no RAM
+    leaves the board silent until reset(): stock_linx.py). custom_command=False is an older
+    spelling of firmware="stock".
 
     Wire timing: a byte reaches the board latency_ms after the host wrote it plus 10/baud per
     byte (the line is serial), an answer leaves after processing (ADC conversions, the 1 s of
@@ -106,7 +54,8 @@ class VirtualNano:
     """
 
     def __init__(self, listen: str = "pty", baud: int = linx.DEFAULT_BAUD, latency_ms: float = 1.0,
-                 plant: Plant | None = None, *, custom_command: bool = True, faults: Faults | None = None,
+                 plant: Plant | None = None, *, firmware: str | None = None, custom_command: bool | None = None,
+                 faults: Faults | None = None, heap_bytes: int = STOCK_HEAP_BYTES,
                  adc_conversion_s: float = ADC_CONVERSION_S, clock: Callable[[], float] = time.monotonic):
         if baud not in SUPPORTED_BAUDS:
             raise ValueError(f"virtual Nano baud {baud} is not one the Nano supports: {SUPPORTED_BAUDS}")
@@ -116,7 +65,19 @@ class VirtualNano:
         self.initial_baud = self.baud = baud
         self.latency_s = latency_ms / 1000.0
         self.plant = plant if plant is not None else BeamPlant()
-        self.custom_command = custom_command
+        if firmware is None:
+            firmware = "stock" if custom_command is False else "gflow"
+        elif custom_command is not None and custom_command != (firmware == "gflow"):
+            raise ValueError(f"custom_command={custom_command} contradicts firmware={firmware!r}")
+        if firmware not in FIRMWARES:
+            raise ValueError(f"firmware must be one of {', '.join(FIRMWARES)}, got {firmware!r}")
+        self.firmware = firmware
+        self.custom_command = firmware == "gflow"
+        self.heap = ListenerHeap(heap_bytes)
+        self.silent = False
+        self._reset_requested = False
+        self._reset_done = threading.Event()
+        self._answers = {**FIXED_ANSWERS, linx.CMD_GET_DEVICE_NAME: DEVICE_NAMES[firmware]}
         self.faults = faults or Faults()
         self.adc_conversion_s = adc_conversion_s
         self.clock = clock
@@ -125,6 +86,7 @@ class VirtualNano:
         self._drop_next = {"rx": 0, "tx": 0}
         self._corrupt_next = {"rx": 0, "tx": 0}
         self._misnumber_next = 0
+        self._skip = {(kind, d): 0 for kind in ("drop", "corrupt") for d in ("rx", "tx")}
         self._stall_until = -1.0
         self._unplug_at: float | None = None
         self.pwm_history: list[tuple[float, dict[int, int]]] = []
@@ -133,7 +95,8 @@ class VirtualNano:
         self.last_pwm: dict[int, int] = {pin: 0 for pin in CHANNELS["pwm"]}
         self.digital_out: dict[int, int] = {}
         self.stats = dict(frames=0, bad_start=0, bad_size=0, bad_checksum=0, partial_timeouts=0,
-                          unsupported=0, dropped=0, corrupted=0, stalled_bytes=0, connections=0)
+                          unsupported=0, dropped=0, corrupted=0, stalled_bytes=0, connections=0,
+                          restarts=0, listener_starts=0, ignored_bytes=0)
         self.unplugged = threading.Event()
         self.error: BaseException | None = None
         self._endpoint = None
@@ -144,7 +107,7 @@ class VirtualNano:
             linx.CMD_DIGITAL_READ: self._digital_read, linx.CMD_ANALOG_READ: self._analog_read,
             linx.CMD_PWM_SET_DUTY: self._pwm_set,
         }
-        if custom_command:
+        if self.custom_command:
             self._handlers[linx.CMD_GFLOW_EXCHANGE] = self._exchange
 
     # --- lifecycle ------------------------------------------------------------------------------
@@ -158,6 +121,7 @@ class VirtualNano:
         self.plant.reset()
         self.t0 = self.clock()
         self._reset_link(self.t0)
+        self._boot()
         self._plant_t = self.t0
         f = self.faults
         if f.stall_at_s is not None and f.stall_s > 0:
@@ -197,15 +161,17 @@ class VirtualNano:
         self.stop()
 
     # --- faults on demand -----------------------------------------------------------------------
-    def drop_next(self, n: int = 1, direction: str = "rx") -> None:
-        """Lose the next n bytes the board receives ('rx') or sends ('tx')."""
+    def drop_next(self, n: int = 1, direction: str = "rx", after: int = 0) -> None:
+        """Lose n bytes the board receives ('rx') or sends ('tx'), once `after` more have passed."""
         with self._lock:
             self._drop_next[direction] += n
+            self._skip[("drop", direction)] = after
 
-    def corrupt_next(self, n: int = 1, direction: str = "rx") -> None:
-        """Flip bits in the next n bytes received ('rx') or sent ('tx')."""
+    def corrupt_next(self, n: int = 1, direction: str = "rx", after: int = 0) -> None:
+        """Flip a bit in each of n bytes received ('rx') or sent ('tx'), once `after` more have passed."""
         with self._lock:
             self._corrupt_next[direction] += n
+            self._skip[("corrupt", direction)] = after
 
     def misnumber_next(self, n: int = 1) -> None:
         """Echo a wrong packet number (top bit flipped) in the next n answers."""
@@ -235,6 +201,19 @@ class VirtualNano:
         self._rx_free = self._tx_free = self._busy_until = now
         self._header: tuple[int, float] | None = None   # (size, deadline) of a frame being received
 
+    def _boot(self) -> None:
+        """The sketch starts: a fresh heap, and the listener's first start."""
+        self.heap.reset()
+        self.silent = False
+        self._listener_start()
+
+    def _listener_start(self) -> None:
+        """The listener (re)starts at its starting rate; stock LINX allocates its buffers anew."""
+        self.baud = self.initial_baud
+        self.stats["listener_starts"] += 1
+        if self.firmware == "stock" and not self.heap.start():
+            self.silent = True          # malloc failed: the listener has no buffers and answers nothing
+
     def _power_on_reset(self, t: float) -> None:
         if t > self._plant_t:
             self.plant.advance(t - self._plant_t, self.last_pwm)
@@ -242,9 +221,32 @@ class VirtualNano:
         self.last_pwm = {pin: 0 for pin in self.last_pwm}
         self.digital_out.clear()
         self._reset_link(t)
+        self._boot()
+
+    def reset(self, timeout_s: float = 2.0) -> None:
+        """Press the reset button: outputs off, RAM and link as at power-on. Returns once the
+        board's thread has done it."""
+        self._reset_done.clear()
+        self._reset_requested = True
+        os.write(self._wake_w, b"x")
+        if not self._reset_done.wait(timeout_s):
+            raise RuntimeError(f"the virtual Nano on {self.url} did not reset within {timeout_s:g} s")
+
+    def _restart_sketch(self, t: float) -> None:
+        """Stock LINX on an unregistered custom command: a jump through a null pointer to the
+        reset vector. The sketch starts again (heap cleared, UART at its starting rate, what was
+        queued in or out lost) but the timer and port registers keep their values: the PWM
+        duties and pin levels stay as they were."""
+        self.stats["restarts"] += 1
+        self._reset_link(t)
+        self._boot()
 
     def _fault(self, table: dict, direction: str, rate: float) -> bool:
         if table[direction] > 0:
+            key = ("drop" if table is self._drop_next else "corrupt", direction)
+            if self._skip[key] > 0:
+                self._skip[key] -= 1
+                return False
             table[direction] -= 1
             return True
         return rate > 0 and self._rng.random() < rate
@@ -303,6 +305,11 @@ class VirtualNano:
     # --- the firmware's listener loop -----------------------------------------------------------
     def _step(self, now: float) -> None:
         """Consume what has arrived by `now`, exactly as LinxSerialListener::Connected does."""
+        if self.silent:
+            n = self._arrived(now)
+            self.stats["ignored_bytes"] += n
+            self._take(n)
+            return
         while self._busy_until <= now:
             if self._header is None:
                 if self._arrived(now) < 2:
@@ -346,91 +353,18 @@ class VirtualNano:
         handler = self._handlers.get(cmd.cmd)
         if handler is not None:
             status, data, busy = handler(cmd.args, t)
-        elif cmd.cmd in FIXED_ANSWERS:
-            status, data, busy = linx.STATUS_OK, FIXED_ANSWERS[cmd.cmd], 0.0
+        elif cmd.cmd in self._answers:
+            status, data, busy = linx.STATUS_OK, self._answers[cmd.cmd], 0.0
+        elif cmd.cmd >= linx.CMD_CUSTOM_FIRST and self.firmware == "stock":
+            self._restart_sketch(t)     # no answer: the sketch is starting again
+            return
         else:
             self.stats["unsupported"] += 1
             status, data, busy = linx.STATUS_NOT_SUPPORTED, b"", 0.0
         self._busy_until = t + busy
         self._send(linx.build_response(cmd.packet, status, data), self._busy_until)
         if cmd.cmd == linx.CMD_DISCONNECT:
-            self.baud = self.initial_baud       # the listener restarts at its initial rate
-
-    # --- command handlers: (args, board time) -> (status, data, busy seconds) --------------------
-    def _set_baud(self, args: bytes, t: float):
-        if len(args) != 4:
-            return linx.STATUS_UNKNOWN_ERROR, b"", 0.0
-        target = int.from_bytes(args, "big")
-        self.baud = max([b for b in SUPPORTED_BAUDS if b <= target] or [SUPPORTED_BAUDS[0]])
-        return linx.STATUS_OK, b"", linx.SET_BAUD_DELAY_S
-
-    def _record_pwm(self, pins, duties, t: float) -> None:
-        frame = dict(zip(pins, duties))
-        self.last_pwm.update(frame)
-        if len(self.pwm_history) < HISTORY_LIMIT:
-            self.pwm_history.append((t - self.t0, frame))
-
-    @staticmethod
-    def _check_pins(ai=(), pwm=()) -> int:
-        """As gflow's firmware: every argument checked before anything is touched."""
-        if len(ai) > MAX_AI_PER_FRAME:
-            return linx.STATUS_UNKNOWN_ERROR
-        if any(c not in CHANNELS["ai"] for c in ai) or any(p not in CHANNELS["pwm"] for p in pwm):
-            return linx.STATUS_DIGITAL_PIN_MISSING
-        return linx.STATUS_OK
-
-    def _pwm_set(self, args: bytes, t: float):
-        try:
-            pins, duties = linx.decode_pwm_duty(args)
-        except ValueError:
-            return linx.STATUS_UNKNOWN_ERROR, b"", 0.0
-        status = self._check_pins(pwm=pins)
-        if status == linx.STATUS_OK:
-            self._record_pwm(pins, duties, t)
-        return status, b"", 0.0
-
-    def _digital_write(self, args: bytes, t: float):
-        try:
-            pins, values = linx.decode_digital_write(args)
-        except ValueError:
-            return linx.STATUS_UNKNOWN_ERROR, b"", 0.0
-        if any(p not in CHANNELS["dio"] for p in pins):
-            return linx.STATUS_DIGITAL_PIN_MISSING, b"", 0.0
-        frame = dict(zip(pins, values))
-        self.digital_out.update(frame)
-        if len(self.digital_history) < HISTORY_LIMIT:
-            self.digital_history.append((t - self.t0, frame))
-        return linx.STATUS_OK, b"", 0.0
-
-    def _digital_read(self, args: bytes, t: float):
-        if any(p not in CHANNELS["dio"] for p in args):
-            return linx.STATUS_DIGITAL_PIN_MISSING, b"", 0.0
-        # LINX makes each pin an input before reading it: the plant drives the level.
-        return linx.STATUS_OK, linx.pack_bits_msb_first([self.plant.digital_level(p) for p in args]), 0.0
-
-    def _read_ai(self, channels, t: float):
-        counts = [self.plant.analog_counts(c) for c in channels]
-        return linx.encode_analog_values(counts), len(channels) * self.adc_conversion_s
-
-    def _analog_read(self, args: bytes, t: float):
-        status = self._check_pins(ai=args)
-        if status != linx.STATUS_OK:
-            return status, b"", 0.0
-        data, busy = self._read_ai(args, t)
-        return linx.STATUS_OK, data, busy
-
-    def _exchange(self, args: bytes, t: float):
-        try:
-            channels, pins, duties = linx.decode_exchange(args)
-        except ValueError:
-            return linx.STATUS_UNKNOWN_ERROR, b"", 0.0
-        status = self._check_pins(ai=channels, pwm=pins)
-        if status != linx.STATUS_OK:
-            return status, b"", 0.0
-        if pins:
-            self._record_pwm(pins, duties, t)
-        data, busy = self._read_ai(channels, t)
-        return linx.STATUS_OK, data, busy
+            self._listener_start()              # after the answer, at the rate it went out at
 
     # --- the thread -----------------------------------------------------------------------------
     def _next_wake(self, now: float) -> float:
@@ -466,6 +400,10 @@ class VirtualNano:
                 self.unplugged.set()  # before the port goes: whoever sees the link lost sees the unplug
                 ep.close()
                 return
+            if self._reset_requested:
+                self._reset_requested = False
+                self._power_on_reset(now)
+                self._reset_done.set()
             while self._tx and self._tx[0][0] <= now:
                 ep.write(self._tx.popleft()[1])
             self._step(now)
@@ -496,6 +434,10 @@ class VirtualNano:
                     self._ingest(data, t_seen)
 
     def describe(self) -> str:
-        custom = "with" if self.custom_command else "without"
-        return (f"virtual Nano on {self.url}: {self.baud} baud, {self.latency_s * 1000:g} ms latency each way, "
-                f"{custom} gflow command 0x{linx.CMD_GFLOW_EXCHANGE:04X}; plant: {self.plant.describe()}")
+        if self.firmware == "gflow":
+            firmware = f"gflow's firmware (0x{linx.CMD_GFLOW_EXCHANGE:04X} exchange)"
+        else:
+            firmware = (f"stock LINX firmware (restarts on a custom command; RAM for "
+                        f"{self.heap.starts_that_fit} listener starts without a reset)")
+        return (f"virtual Nano on {self.url}: {firmware}, {self.baud} baud, {self.latency_s * 1000:g} ms latency "
+                f"each way; plant: {self.plant.describe()}")

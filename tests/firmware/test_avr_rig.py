@@ -32,8 +32,14 @@ def test_maglev_pid_runs_on_the_simulated_firmware_and_leaves_its_outputs_at_0(s
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert "every output set to 0" in proc.stdout
-    assert "0xFC00" in proc.stdout  # gflow's firmware has the combined command: the read is one
+    assert "frames a tick" in proc.stdout
     assert board.wait_for("BAUD 115200", 1.0)  # the firmware switched its UART for the session
+    # the board names its firmware, so a session may use the combined command (whether a tick
+    # does depends on the diagram's actuation: docs/realtime.md)
+    info = subprocess.run([sys.executable, "-m", "gflow.cli", "device", "info", board.port, "--no-negotiate"],
+                          capture_output=True, text=True, timeout=30)
+    assert info.returncode == 0, info.stderr
+    assert "gflow 1" in info.stdout and "supported (one frame a control cycle)" in info.stdout
 
     r = read_run(str(out))
     np.testing.assert_allclose(r.t, np.arange(101) * 0.01, atol=1e-12)

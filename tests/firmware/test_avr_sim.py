@@ -2,10 +2,8 @@
 
 The harness (firmware/sim/harness.c) runs the real ELF at 16 MHz in real time, so the
 firmware's 100 ms partial-frame timeout, its 1 s set-baud wait and simavr's UART byte timing
-all happen in wall-clock time. Skipped when avr-gcc or simavr is not installed.
-
-Not here yet: the maglev diagram under `gflow run --target hardware` against this board
-(needs the real-time runner); SimulatedNano(beam=True) is the board that test will use.
+all happen in wall-clock time. Skipped when avr-gcc or simavr is not installed. The
+maglev diagram under `gflow run --target hardware` against this board is test_avr_rig.py.
 """
 
 from __future__ import annotations
@@ -13,12 +11,10 @@ from __future__ import annotations
 import time
 
 import pytest
+import serial
 
+from gflow.hardware.client import LinxClient
 from simnano import RawLinx, linx_command, unpack10
-
-serial = pytest.importorskip("serial")
-client_module = pytest.importorskip("gflow.hardware.client")
-LinxClient = client_module.LinxClient
 
 pytestmark = pytest.mark.avr
 
@@ -30,9 +26,13 @@ def counts_for(volts: float) -> float:
     return volts / VREF * 1023
 
 
+SIM_FRAME_GAP_S = 0.05   # simavr can fall tens of ms behind real time on a loaded machine, mid-answer
+
+
 def open_client(board, **options) -> "LinxClient":
     options.setdefault("boot_wait_s", 0)
     options.setdefault("negotiate_baud", False)
+    options.setdefault("frame_gap_s", SIM_FRAME_GAP_S)
     return LinxClient.open(board.port, **options)
 
 
@@ -47,7 +47,8 @@ def test_session_at_115200_and_back(sim_nano):
         assert info.device_id == (2, 5)
         assert info.api_version == (3, 0, 0)
         assert info.max_baud == 115200
-        assert info.name == "Arduino Nano 328"
+        assert info.name == "Arduino Nano 328 (gflow 1)"    # how the client tells it from stock LINX
+        assert nano.firmware == "gflow 1"
         assert info.ai_reference_uv == 5_000_000
         assert info.channels["dio"] == tuple(range(14))
         assert info.channels["ai"] == tuple(range(8))

@@ -60,6 +60,10 @@ def test_serve_refuses_what_it_cannot_do(capsys):
     assert device.run(parse("device", "serve", "--baud", "12345")) == 2
     assert device.run(parse("device", "serve", "--listen", "udp://x")) == 2
     assert "--listen udp://x" in capsys.readouterr().err
+    assert device.run(parse("device", "serve", "--no-custom-command", "--firmware", "gflow")) == 2
+    assert "contradicts --firmware gflow" in capsys.readouterr().err
+    assert device.run(parse("device", "info", "socket://127.0.0.1:9", "--baud", "0")) == 2
+    assert "--baud 0" in capsys.readouterr().err
 
 
 def test_info_prints_what_the_board_reports(capsys):
@@ -67,7 +71,7 @@ def test_info_prints_what_the_board_reports(capsys):
         assert device.run(parse("device", "info", board.url, "--no-negotiate")) == 0
     out = capsys.readouterr().out
     rows = dict(re.split(r"\s{2,}", line, maxsplit=1) for line in out.splitlines())
-    assert rows["name"] == "Arduino Nano 328"
+    assert rows["name"] == "Arduino Nano 328 (gflow 1)" and rows["firmware"] == "gflow 1"
     assert rows["device id"] == "family 0x02, id 0x05 (Arduino Nano)"
     assert rows["LINX API"] == "3.0.0"
     assert rows["AI reference"] == "5 V (5000000 uV)"

@@ -24,9 +24,14 @@ WORST_CASE_S = (1 + RETRIES) * (TIMEOUT_S + RETRY_GAP_S) + 0.3
 def test_a_dropped_byte_is_recovered_by_a_retry(nano, board, direction):
     board.drop_next(1, direction)
     assert nano.exchange([0], pwm={9: 5}) == [512]
-    assert nano.stats.retries == 1 and nano.stats.timeouts == 1
+    assert nano.stats.retries == 1
     if direction == "rx":       # the start byte was lost: the rest is garbage taken two at a time
         assert board.stats["bad_start"] >= 1
+        # the board said nothing: one resend after silence, early where the round trips so far
+        # allow (4 x the recent worst, at least 50 ms), else after the timeout
+        assert nano.stats.timeouts + nano.stats.early_resends == 1
+    else:                       # the answer lost its start byte: garbage, resent at once
+        assert nano.stats.timeouts == 0 and nano.stats.fast_resends == 1
 
 
 @pytest.mark.parametrize("stray", [b"\x00", b"\xff\x0e\x00\x01\x00", b"\x00\x00\x00"])

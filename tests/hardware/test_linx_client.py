@@ -30,7 +30,8 @@ def test_session_opens_like_labview_and_negotiates_9600_to_115200(listen):
         assert time.monotonic() - t0 >= 1.0          # set-baud: the board waits 1 s before answering
         info = nano.info
         assert info.device_id == (2, 5) and info.api_version == (3, 0, 0)
-        assert info.name == "Arduino Nano 328" and info.ai_reference_uv == 5_000_000
+        assert info.name == linx.GFLOW_NANO_NAME and info.ai_reference_uv == 5_000_000
+        assert info.firmware == "gflow 1" and nano.gflow_version == 1
         assert info.max_baud == 115200 and info.baud == 115200
         assert info.channels == {"dio": tuple(range(14)), "ai": tuple(range(8)), "ao": (),
                                  "pwm": (3, 5, 6, 9, 10, 11)}
@@ -61,7 +62,7 @@ def test_system_queries(nano):
     assert nano.device_id() == (2, 5)
     assert nano.api_version() == (3, 0, 0)
     assert nano.max_baud() == 115200
-    assert nano.device_name() == "Arduino Nano 328"
+    assert nano.device_name() == "Arduino Nano 328 (gflow 1)"
     assert nano.ai_reference_uv() == 5_000_000
     assert nano.channels("pwm") == [3, 5, 6, 9, 10, 11]
     assert nano.channels("uart") == [0] and nano.channels("can") == []
@@ -142,16 +143,17 @@ def test_exchange_uses_the_custom_command_in_one_frame(nano, board):
     assert board.last_pwm[9] == 0
 
 
-def test_exchange_falls_back_to_plain_linx(listen, fixed_plant):
-    with VirtualNano(listen=listen, baud=FAST_BAUD, latency_ms=0.0, plant=fixed_plant,
-                     custom_command=False) as board:
+def test_exchange_on_stock_firmware_is_plain_linx_and_never_a_custom_command(listen, fixed_plant):
+    with VirtualNano(listen=listen, baud=FAST_BAUD, latency_ms=0.0, plant=fixed_plant, firmware="stock") as board:
         with open_client(board) as nano:
-            assert nano.exchange_supported is False         # asked once while opening
+            assert nano.exchange_supported is False         # the device name says stock LINX
+            assert nano.firmware == "stock LINX" and nano.info.name == "Arduino Nano 328"
             n = len(board.frames)
             assert nano.exchange([0], pwm={9: 128, 10: 0}) == [512]
             assert [cmd.cmd for _, cmd in list(board.frames)[n:]] == [linx.CMD_PWM_SET_DUTY, linx.CMD_ANALOG_READ]
             assert board.pwm_history[-1][1] == {9: 128, 10: 0}
-            assert board.stats["unsupported"] == 1          # the probe, never again
+        assert all(cmd.cmd < linx.CMD_CUSTOM_FIRST for _, cmd in board.frames)
+        assert board.stats["restarts"] == 0 and board.stats["unsupported"] == 0
 
 
 def test_a_client_told_not_to_use_the_custom_command_never_sends_it(board):
@@ -165,7 +167,7 @@ def test_packet_numbers_are_checked_and_wrap(nano, board):
     board.misnumber_next(1)
     nano.sync()                                     # the misnumbered answer is refused, the retry answered
     assert nano.stats.mismatches == 1 and nano.stats.retries == 1
-    board.misnumber_next(1 + 2 * RETRIES)            # each resend is preceded by a sync
+    board.misnumber_next(1 + RETRIES)                # resent at once: the board answered, so it is listening
     with pytest.raises(LinxProtocolError) as info:
         nano.sync()
     assert info.value.code == linx.E_PACKET and "expected" in str(info.value)

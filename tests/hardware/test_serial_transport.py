@@ -89,3 +89,12 @@ def test_spy_url_wraps_a_port_and_logs_the_bytes(tmp_path):
         os.close(master)
         os.close(slave)
     assert "ff 07 00 01" in log.read_text().lower()
+
+
+def test_the_usb_latency_timer_is_read_where_the_driver_has_one(tmp_path):
+    from gflow.hardware.transport import usb_latency_s
+    (tmp_path / "ttyUSB0").mkdir()
+    (tmp_path / "ttyUSB0" / "latency_timer").write_text("16\n")
+    assert usb_latency_s("/dev/ttyUSB0", str(tmp_path)) == 0.016
+    assert usb_latency_s("/dev/ttyUSB1", str(tmp_path)) == 0.0          # no such adapter (a CH340: no timer)
+    assert usb_latency_s("socket://127.0.0.1:5555", str(tmp_path)) == 0.0

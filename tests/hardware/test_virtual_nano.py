@@ -118,15 +118,93 @@ def test_unimplemented_commands_answer_status_1(board, raw, cmd):
     assert raw.answer() == linx.Response(8, linx.STATUS_NOT_SUPPORTED, b"")
 
 
-def test_without_the_custom_command_0xfc00_is_unsupported(raw):
-    with VirtualNano(listen="pty", baud=BAUD, latency_ms=0.0, custom_command=False) as board:
-        r = Raw(board.url)
+@pytest.mark.parametrize("custom", [linx.CMD_GFLOW_EXCHANGE, 0xFC01, 0xFFFF])
+def test_stock_firmware_restarts_on_a_custom_command_and_keeps_its_pwm(custom):
+    with VirtualNano(listen="pty", baud=9600, latency_ms=0.0, firmware="stock") as board:
+        r = Raw(board.url, 9600)
         try:
-            r.send(linx.build_command(9, linx.CMD_GFLOW_EXCHANGE, linx.encode_exchange([0], [9], [1])))
-            assert r.answer().status == linx.STATUS_NOT_SUPPORTED
-            assert board.pwm_history == []
+            r.send(linx.build_command(1, linx.CMD_GET_DEVICE_NAME))
+            assert r.answer().data == b"Arduino Nano 328\0"
+            r.send(linx.build_command(2, linx.CMD_SET_BAUD, linx.encode_u32(115200)))
+            r.port.baudrate = 115200
+            assert r.answer(timeout_s=2.0).status == 0 and board.baud == 115200
+            r.send(linx.build_command(3, linx.CMD_PWM_SET_DUTY, linx.encode_pwm_duty([9, 10], [200, 0])))
+            assert r.answer().status == 0
+            r.send(linx.build_command(4, custom, linx.encode_exchange([0], [9], [1])))
+            assert r.answer() is None                       # no answer, not status 1
+            assert board.stats["restarts"] == 1 and board.baud == 9600
+            assert board.last_pwm[9] == 200                 # the timers keep their registers
+            assert board.pwm_history[-1][1] == {9: 200, 10: 0}
+            r.port.baudrate = 9600
+            r.send(linx.build_command(5, linx.CMD_SYNC))
+            assert r.answer().packet == 5                   # the restarted sketch listens at 9600
         finally:
             r.close()
+
+
+def test_gflow_firmware_names_itself_and_answers_other_custom_commands_status_1():
+    with VirtualNano(listen="pty", baud=BAUD, latency_ms=0.0, firmware="gflow") as board:
+        r = Raw(board.url)
+        try:
+            r.send(linx.build_command(1, linx.CMD_GET_DEVICE_NAME))
+            name = r.answer().data
+            assert name == b"Arduino Nano 328 (gflow 1)\0"
+            assert linx.gflow_firmware_version(linx.decode_device_name(name)) == 1
+            r.send(linx.build_command(2, 0xFC01))
+            assert r.answer() == linx.Response(2, linx.STATUS_NOT_SUPPORTED, b"")
+            assert board.stats["restarts"] == 0
+        finally:
+            r.close()
+
+
+def test_stock_listener_leaks_its_buffers_at_each_disconnect_until_the_board_is_silent():
+    from gflow.hardware.stock_linx import START_COST_BYTES, STOCK_HEAP_BYTES
+    fits = STOCK_HEAP_BYTES // START_COST_BYTES
+    assert fits == 4                                        # power-on + 3 restarts: the 4th disconnect kills it
+    with VirtualNano(listen="pty", baud=9600, latency_ms=0.0, firmware="stock") as board:
+        r = Raw(board.url, 9600)
+        try:
+            for n in range(1, fits + 1):
+                r.send(linx.build_command(n, linx.CMD_DISCONNECT))
+                assert r.answer().status == 0               # answered, then the listener restarts
+                assert board.heap.used == min(n + 1, fits) * START_COST_BYTES
+                assert board.silent is (n == fits)
+            r.send(linx.build_command(9, linx.CMD_SYNC))
+            assert r.answer() is None                       # no RAM for buffers: nothing is answered
+            assert board.stats["listener_starts"] == fits + 1
+            board.reset()                                   # the reset button: RAM as at power-on
+            r.send(linx.build_command(10, linx.CMD_SYNC))
+            assert r.answer().packet == 10 and board.heap.used == START_COST_BYTES
+        finally:
+            r.close()
+    with VirtualNano(listen="pty", baud=9600, latency_ms=0.0, firmware="gflow") as board:
+        r = Raw(board.url, 9600)
+        try:
+            for n in range(1, 2 * fits):
+                r.send(linx.build_command(n, linx.CMD_DISCONNECT))
+                assert r.answer().status == 0               # gflow's firmware allocates nothing
+            assert not board.silent
+        finally:
+            r.close()
+
+
+def test_a_board_refusing_pwm_sets_nothing_and_digital_write_ends_pwm(raw, board):
+    raw.send(linx.build_command(1, linx.CMD_PWM_SET_DUTY, linx.encode_pwm_duty([9], [80])))
+    assert raw.answer().status == 0 and board.last_pwm[9] == 80
+    board.faults.refuse_pwm = linx.STATUS_NOT_SUPPORTED
+    raw.send(linx.build_command(2, linx.CMD_PWM_SET_DUTY, linx.encode_pwm_duty([9], [0])))
+    assert raw.answer().status == linx.STATUS_NOT_SUPPORTED and board.last_pwm[9] == 80
+    raw.send(linx.build_command(3, linx.CMD_DIGITAL_WRITE, linx.encode_digital_write([9], [0])))
+    assert raw.answer().status == 0 and board.last_pwm[9] == 0    # digitalWrite LOW: the pin is off
+
+
+def test_firmware_choices_are_checked():
+    with pytest.raises(ValueError, match="firmware must be one of stock, gflow"):
+        VirtualNano(firmware="labview")
+    with pytest.raises(ValueError, match="contradicts"):
+        VirtualNano(firmware="gflow", custom_command=False)
+    assert VirtualNano(custom_command=False).firmware == "stock"
+    assert VirtualNano().firmware == "gflow"
 
 
 def test_malformed_arguments_and_missing_pins(board, raw):
@@ -183,9 +261,10 @@ def test_fault_strings_parse():
         parse_fault(text, f)
     assert (f.drop_rate, f.corrupt_rate, f.stall_s, f.stall_at_s, f.disconnect_after_s, f.seed) == (
         0.01, 0.5, 2.0, 5.0, 30.0, 7)
-    for bad in ("drop=2", "explode=1", "stall=x", "drop"):
+    for bad in ("drop=2", "explode=1", "stall=x", "drop", "refuse-pwm=0", "refuse-pwm=x"):
         with pytest.raises(ValueError):
             parse_fault(bad)
+    assert parse_fault("refuse-pwm=3").refuse_pwm == 3
 
 
 def test_constructor_rejects_what_a_nano_cannot_do():
