@@ -10,7 +10,7 @@ saturation -> beam 337.5/(s^2+8.1s+5994), unity feedback), 0..2 s, logged every 
   (d) rosenbrock23 and rk23 at the default rtol 1e-3, atol 1e-6
   (e) what the real-time runner integrates a 10 ms tick: diagrams/maglev_pid_rig.yaml's twin
       with the paper's continuous PID (the filter kicked by every 10 ms sample), advanced
-      tick by tick as gflow.realtime does (no board, no pacing): median time and steps a tick
+      tick by tick as gflow.hardware.realtime does (no board, no pacing): median time and steps a tick
 Each is timed warm, median of --repeat runs, next to, in the same process:
   - a hand-written numpy RK4 loop of the same closed loop,
   - scipy's solve_ivp RK45 on a hand-written right-hand side,

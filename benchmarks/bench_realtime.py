@@ -1,6 +1,6 @@
 """Real-time runs of the maglev PID diagram against the virtual Nano: achieved loop rate and period jitter, plain LINX vs gflow's 0xFC00, beside the wire limit.
 
-Each case runs `diagrams/maglev_pid.yaml` under --target hardware (gflow.realtime.run, this
+Each case runs `diagrams/maglev_pid.yaml` under --target hardware (gflow.hardware.realtime.run, this
 process) against `gflow device serve` (the beam behind the pins, its own process: a board is
 another device). Two measurements a case:
 
@@ -39,7 +39,7 @@ import numpy as np
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 sys.path.insert(0, ROOT)
 
-from gflow import realtime  # noqa: E402
+from gflow.hardware import realtime  # noqa: E402
 from gflow.hardware import linx  # noqa: E402
 from gflow.hardware.virtual_nano import ADC_CONVERSION_S  # noqa: E402
 
@@ -88,7 +88,7 @@ class Board:
 
     def __init__(self, baud: int, latency_ms: float, custom: bool, listen: str):
         cmd = [sys.executable, "-m", "gflow.cli", "device", "serve", "--listen", listen, "--baud", str(baud),
-               "--latency-ms", repr(latency_ms)] + ([] if custom else ["--no-custom-command"])
+               "--latency-ms", repr(latency_ms), "--firmware", "gflow" if custom else "stock"]
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         self.url = self.proc.stdout.readline().strip()
 

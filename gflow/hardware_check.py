@@ -8,16 +8,15 @@ does not have, E447 a block on a device of the wrong protocol.
 
 from __future__ import annotations
 
-from gflow.block import REGISTRY, convert_params
+from gflow.block import REGISTRY
 from gflow.errors import DiagnosticSink, Pos, did_you_mean
-from gflow.hardware.io import collect_entries, parse_device
+from gflow.hardware.boards import NANO
+from gflow.hardware.device_config import PROTOCOL_KINDS, collect_entries, parse_device
+from gflow.iodecl import ANALOG_IN, PWM_OUT
+from gflow.resolve import resolve_spec
+from gflow.samplegrid import SampleGrid
 
-# What gflow knows of the boards it drives: an Arduino Nano 328 (shared/LINX.md).
-NANO_AI = tuple(range(8))
-NANO_PWM = (3, 5, 6, 9, 10, 11)
-NANO_DIGITAL_OUT = tuple(range(2, 14))     # D0 and D1 carry the serial link
-LINX_TYPES = ("analog_in", "pwm_out", "digital_out")
-SERIAL_TYPES = ("serial_in",)
+BOARD = NANO    # the board a LINX device is (gflow/hardware/boards.py)
 COMMAND_LINE = Pos("<command line>")
 
 
@@ -39,19 +38,10 @@ def spec_ports(spec) -> tuple[tuple[str, ...], tuple[str, ...]] | None:
     cls = REGISTRY.get(spec.type)
     if cls is None:
         return None
-    from gflow.loader import INVALID
-    raw = {k: v.value for k, v in spec.params.items() if v.value is not INVALID}
-    params, problems = convert_params(cls, {k: v for k, v in raw.items() if cls.param(k) is not None})
-    if problems:
+    res = resolve_spec(spec, cls)
+    if not res.ok:
         return None
-    block = cls()
-    try:
-        if list(block.validate(params)):
-            return None
-        p = block.prepare(params)
-        return tuple(x.name for x in block.input_ports(p)), tuple(x.name for x in block.output_ports(p))
-    except Exception:  # noqa: BLE001 - parameters that do not fit: the checker reports them
-        return None
+    return tuple(x.name for x in res.info.inputs), tuple(x.name for x in res.info.outputs)
 
 
 def _check_swaps(diagram, sink: DiagnosticSink, prefix: str = "", seen=None) -> None:
@@ -79,9 +69,8 @@ def _check_swaps(diagram, sink: DiagnosticSink, prefix: str = "", seen=None) -> 
 
 
 def on_ticks(t: float, tick: float) -> bool:
-    """Whether t is a whole number of ticks (to rounding)."""
-    k = round(t / tick)
-    return abs(t - k * tick) <= 1e-9 * max(tick, abs(t))
+    """Whether t is a whole number of ticks (to the sample grid's tolerance)."""
+    return SampleGrid(tick).is_hit(t)
 
 
 def check_hardware(checked, sink: DiagnosticSink, device_overrides: dict | None = None, *,
@@ -108,17 +97,18 @@ def check_hardware(checked, sink: DiagnosticSink, device_overrides: dict | None 
     periods: dict[float, list] = {}
     for atom in checked.atoms:
         info = atom.info
-        if not getattr(info.block, "hardware", False):
+        decl = info.block.hardware_io(info.params) if info.block.hardware else None
+        if decl is None:
             continue
-        p, spec = info.params, atom.spec
-        if p.device not in entries:
-            sink.error(_param_pos(spec, "device"), "E440", f"block '{info.name}' ({info.block.type_name}) names "
-                       f"device '{p.device}', which the diagram does not have",
+        device = decl.device
+        if device not in entries:
+            sink.error(_param_pos(atom.spec, "device"), "E440", f"block '{info.name}' ({info.block.type_name}) names "
+                       f"device '{device}', which the diagram does not have",
                        why="devices: " + (", ".join(entries) or "none"),
-                       fix=did_you_mean(p.device, entries) or f"add '{p.device}: {{protocol: linx, port: /dev/ttyUSB0}}' "
+                       fix=did_you_mean(device, entries) or f"add '{device}: {{protocol: linx, port: /dev/ttyUSB0}}' "
                        "to the devices: section")
         else:
-            used.setdefault(p.device, []).append(atom)
+            used.setdefault(device, []).append((atom, decl))
         periods.setdefault(info.timing[0], []).append(atom)
     if periods:
         # one tick, the fastest hardware period; slower blocks talk to their device every few ticks
@@ -149,38 +139,38 @@ def check_hardware(checked, sink: DiagnosticSink, device_overrides: dict | None 
             _check_pins(name, cfg.protocol, used[name], sink)
 
 
-def _check_pins(device: str, protocol: str, atoms: list, sink: DiagnosticSink) -> None:
+def _check_pins(device: str, protocol: str, used: list, sink: DiagnosticSink) -> None:
+    """Each block's I/O kind fits its device's protocol, its channels are on the board, and no
+    output pin is driven by two blocks."""
     driven: dict[int, str] = {}
-    for atom in atoms:
-        info, spec, p = atom.info, atom.spec, atom.info.params
-        kind = info.block.type_name
-        wanted = LINX_TYPES if protocol == "linx" else SERIAL_TYPES
-        if kind not in wanted:
-            need = "linx" if kind in LINX_TYPES else "serial"
-            sink.error(_param_pos(spec, "device"), "E447", f"block '{info.name}' ({kind}) is on device '{device}', "
-                       f"whose protocol is {protocol}", why=f"{kind} needs a {need} device",
+    for atom, decl in used:
+        info, spec = atom.info, atom.spec
+        kind, tname = decl.kind, info.block.type_name
+        if kind not in PROTOCOL_KINDS[protocol]:
+            need = next(p for p, kinds in PROTOCOL_KINDS.items() if kind in kinds)
+            sink.error(_param_pos(spec, "device"), "E447", f"block '{info.name}' ({tname}) is on device '{device}', "
+                       f"whose protocol is {protocol}", why=f"{tname} needs a {need} device",
                        fix=f"name a device with protocol: {need}")
             continue
-        if kind == "analog_in":
-            bad = [c for c in p.channel_list if c not in NANO_AI]
-            if bad:
-                sink.error(_param_pos(spec, "channels"), "E442", f"block '{info.name}': analog channel"
-                           f"{'s' if len(bad) > 1 else ''} {', '.join(map(str, bad))} not on a Nano",
-                           why="a Nano has analog inputs A0..A7", fix="use channels 0..7")
-        elif kind in ("pwm_out", "digital_out"):
-            pins = p.pin_list if kind == "pwm_out" else (int(p.pin),)
-            allowed = NANO_PWM if kind == "pwm_out" else NANO_DIGITAL_OUT
-            where = _param_pos(spec, "pins" if kind == "pwm_out" else "pin")
-            bad = [pin for pin in pins if pin not in allowed]
-            if bad:
-                why = ("a Nano has PWM on D3, D5, D6, D9, D10 and D11" if kind == "pwm_out" else
-                       "a Nano has digital pins D0..D13, and D0/D1 carry the serial link to the host")
-                sink.error(where, "E442", f"block '{info.name}': pin{'s' if len(bad) > 1 else ''} "
-                           f"{', '.join(f'D{x}' for x in bad)} cannot be {'PWM' if kind == 'pwm_out' else 'written'} "
-                           "on a Nano", why=why, fix="use one of " + ", ".join(map(str, allowed)))
-            for pin in pins:
-                if pin in driven and pin not in bad:
-                    sink.error(where, "E443", f"pin D{pin} of device '{device}' is driven by '{driven[pin]}' and by "
-                               f"'{info.name}'", why="an output pin takes one command a tick",
-                               fix="drive each pin from one block")
-                driven.setdefault(pin, info.name)
+        allowed = BOARD.channels(kind)
+        if allowed is None:
+            continue  # a kind no pin table describes
+        where = _param_pos(spec, decl.param)
+        bad = [c for c in decl.channels if c not in allowed]
+        s = "s" if len(bad) > 1 else ""
+        if bad and kind == ANALOG_IN:
+            sink.error(where, "E442", f"block '{info.name}': analog channel{s} {', '.join(map(str, bad))} not on a "
+                       f"{BOARD.name}", why=f"a {BOARD.name} has {BOARD.has(kind)}",
+                       fix=f"use channels {allowed[0]}..{allowed[-1]}")
+        elif bad:
+            sink.error(where, "E442", f"block '{info.name}': pin{s} {', '.join(f'D{x}' for x in bad)} cannot be "
+                       f"{'PWM' if kind == PWM_OUT else 'written'} on a {BOARD.name}",
+                       why=f"a {BOARD.name} has {BOARD.has(kind)}", fix="use one of " + ", ".join(map(str, allowed)))
+        if decl.is_input:
+            continue
+        for pin in decl.channels:
+            if pin in driven and pin not in bad:
+                sink.error(where, "E443", f"pin D{pin} of device '{device}' is driven by '{driven[pin]}' and by "
+                           f"'{info.name}'", why="an output pin takes one command a tick",
+                           fix="drive each pin from one block")
+            driven.setdefault(pin, info.name)

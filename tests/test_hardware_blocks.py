@@ -237,3 +237,100 @@ def test_block_reference_lists_the_hardware_blocks(capsys):
     assert cli.main(["blocks", "pwm_out"]) == 0
     text = capsys.readouterr().out
     assert "MDD3A" in text and "actuation" in text and "next_tick" in text
+
+
+# --- what the blocks declare, and the board they are checked against --------------------------
+
+def test_each_hardware_block_declares_its_io_kind_channels_and_actuation():
+    from gflow.block import REGISTRY, convert_params
+    from gflow.iodecl import ANALOG_IN, AT_ONCE, DIGITAL_OUT, LINE_IN, NEXT_TICK, PWM_OUT, IODecl
+
+    def decl(type_name, **raw):
+        cls = REGISTRY[type_name]
+        params, problems = convert_params(cls, raw)
+        assert not problems
+        block = cls()
+        return block.hardware_io(block.prepare(params))
+
+    assert decl("analog_in", device="nano", channels=[0, 3], sample_time=0.01) == \
+        IODecl(ANALOG_IN, "nano", (0, 3), "channels", full_scale=1023.0)
+    assert decl("analog_in", device="nano", unit="counts", sample_time=0.01).full_scale is None
+    assert decl("pwm_out", device="nano", pins=[9, 10], sample_time=0.01) == \
+        IODecl(PWM_OUT, "nano", (9, 10), "pins", actuation=AT_ONCE, safe=0.0)
+    assert decl("pwm_out", device="nano", pins=[9], actuation="next_tick", sample_time=0.01).actuation == NEXT_TICK
+    assert decl("digital_out", device="nano", pin=7, actuation="next_tick", sample_time=0.01) == \
+        IODecl(DIGITAL_OUT, "nano", (7,), "pin", actuation=NEXT_TICK, safe=0.0)
+    assert decl("serial_in", device="scope", field=2, timeout=0.5, sample_time=0.01) == \
+        IODecl(LINE_IN, "scope", (2,), "field", timeout_s=0.5)
+    assert REGISTRY["gain"]().hardware_io(None) is None
+    with pytest.raises(ValueError, match="unknown I/O kind"):
+        IODecl("stepper", "nano", (1,), "pin")
+    with pytest.raises(ValueError, match="unknown actuation"):
+        IODecl(PWM_OUT, "nano", (9,), "pins", actuation="later")
+
+
+def test_readings_go_in_and_commands_come_out_through_the_blocks_state(tmp_path):
+    """What a device does each tick, without one: readings handed in before the hit are what the
+    input block outputs at it; the output block's command after the hit is its signed duty."""
+    from gflow.hardware.binding import hardware_blocks
+    from gflow.simulate import Simulation
+
+    m = gflow.load(write(tmp_path, """\
+        gflow: 1
+        name: io
+        simulation: {stop: 0.05, solver: rk4, step: 1.0e-3}
+        blocks:
+          adc: {type: analog_in, device: nano, channels: [0, 3], sample_time: 0.01}
+          pwm: {type: pwm_out, device: nano, pins: [9, 10], supply: 12.0, sample_time: 0.01}
+        wires:
+          - adc.a3 -> pwm
+        log: [adc.a0, adc.a3, pwm.y]
+        devices:
+          nano: {protocol: linx, port: /dev/null}
+        """))
+    bound = {b.name: b for b in hardware_blocks(m.checked, m.plan)}
+    assert sorted(bound) == ["adc", "pwm"] and bound["adc"].slot[1] - bound["adc"].slot[0] == 2
+    sim = Simulation(m.system, m.settings)
+    with sim.numerics():
+        for k, volts in enumerate([1.25, -3.0, 30.0]):
+            t = 0.01 * k
+            if k:
+                sim.advance_to(t)
+            bound["adc"].hand_in(m.system.Z, [0.5, volts])
+            sim.events()
+            assert sim.rows[-1][:2] == (0.5, volts)
+            duty = bound["pwm"].command(m.system.Z, t)
+            assert duty == math.copysign(linx_duty(volts, 12.0), volts)
+            assert sim.rows[-1][2] == pytest.approx(duty * 12.0 / 255, abs=1e-12)
+    # between the hits the reading is held
+    assert sim.rows[-1][1] == 30.0 and not bound["adc"].due(0.015) and bound["adc"].due(0.02)
+
+
+def test_the_pin_tables_are_the_boards(capsys, tmp_path, monkeypatch):
+    """The target check reads the board description: another board, other channels and pins."""
+    from gflow import hardware_check
+    from gflow.hardware.boards import NANO, Board
+
+    small = Board("Mini", analog_inputs=tuple(range(4)), digital_pins=tuple(range(10)), serial_pins=(0, 1),
+                  pwm_pins=(3, 5), adc_bits=12, adc_reference_v=3.3)
+    path = write(tmp_path, """\
+        gflow: 1
+        name: mini
+        blocks:
+          src: {type: constant, value: 1.0}
+          pwm: {type: pwm_out, device: nano, pins: [9], sample_time: 0.01}
+          led: {type: digital_out, device: nano, pin: 11, sample_time: 0.01}
+          adc: {type: analog_in, device: nano, channels: [5], sample_time: 0.01}
+        wires:
+          - src -> pwm, led
+        devices:
+          nano: {protocol: linx, port: /dev/null}
+        """)
+    assert check(capsys, "--target", "hardware", path)[0] == 0     # all of it is on a Nano
+    monkeypatch.setattr(hardware_check, "BOARD", small)
+    status, text = check(capsys, "--target", "hardware", path)
+    assert status == 2 and sorted(codes(text)) == ["E442", "E442", "E442"]
+    assert "pin D9 cannot be PWM on a Mini" in text and "a Mini has PWM on D3 and D5" in text
+    assert "pin D11 cannot be written on a Mini" in text and "digital pins D0..D9, and D0/D1 carry" in text
+    assert "analog channel 5 not on a Mini" in text and "use channels 0..3" in text
+    assert NANO.adc_max == 1023 and small.adc_max == 4095 and NANO.digital_outputs == tuple(range(2, 14))

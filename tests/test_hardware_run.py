@@ -25,11 +25,14 @@ import numpy as np
 import pytest
 
 import gflow
-from gflow import cli, realtime
-from gflow.hardware import linx
+from gflow import cli
+from gflow.hardware import linx, realtime
 from gflow.hardware.client import LinxClient
-from gflow.hardware.plants import BeamPlant, DiagramPlant, HallCalibration, volts_to_counts
+from gflow.block import REGISTRY, Block, Param, Port
+from gflow.hardware.plants import BeamPlant, DiagramPlant, FixedPlant, HallCalibration, volts_to_counts
 from gflow.hardware.virtual_nano import Faults, VirtualNano
+from gflow.iodecl import ANALOG_IN, NEXT_TICK, PWM_OUT, IODecl
+from gflow.params import FLOAT, INT, STR
 from gflow.results import read_run
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -122,7 +125,9 @@ def test_maglev_pid_runs_on_the_virtual_nano_end_to_end(tmp_path, listen):
     # the summary counts what the log holds
     assert f"{ran.sum()} of 51 ticks run, {51 - ran.sum()} skipped" in proc.stdout
     p = np.diff(ta[ran])
-    assert printed_stat(proc.stdout, "period:", "p50") == pytest.approx(np.percentile(p, 50), abs=1e-6)
+    # p50 by nearest rank: a period some tick had (numpy's inverted_cdf), printed to the microsecond
+    assert printed_stat(proc.stdout, "period:", "p50") == pytest.approx(np.percentile(p, 50, method="inverted_cdf"),
+                                                                        abs=1e-6)
     assert printed_stat(proc.stdout, "period:", "max") == pytest.approx(p.max(), abs=1e-6)
     np.testing.assert_allclose(r["lateness"][ran], ta[ran] - r.t[ran], atol=1e-12)
     assert np.all(r["lateness"][ran] >= 0)
@@ -134,7 +139,7 @@ def test_maglev_pid_runs_on_the_virtual_nano_end_to_end(tmp_path, listen):
     assert board.baud == 9600  # the session ended with a disconnect: the listener is back at 9600
 
 
-@pytest.mark.parametrize("actuation,frames", [("same_tick", "2 frames a tick: 0xFC00 (analog read), then PWM set"),
+@pytest.mark.parametrize("actuation,frames", [("same_tick", "2 frames a tick: analog read, then PWM set"),
                                               ("next_tick", "1 frame a tick: 0xFC00 (PWM set + analog read)")])
 def test_a_cheap_controller_keeps_the_period(tmp_path, actuation, frames):
     """With a sampled PID (no stiff filter to integrate) the loop keeps its 10 ms at 115200."""
@@ -202,19 +207,21 @@ def test_the_sim_twin_and_the_virtual_rig_agree_within_what_the_rig_adds(tmp_pat
     tol = 3 * count + unmodelled + longest * slope * TICK
     assert np.max(gap) <= tol, (f"twin and rig differ by {np.max(gap):.4f} mm > {tol:.4f} mm "
                                 f"({missed.sum()} ticks skipped, {longest} in a row)")
-    # and they are not the same computation: the rig's readings are the board's
-    assert rt.devices and "0xFC00" in rt.devices[0]
+    # and they are not the same computation: the rig's readings are the board's, one frame a tick
+    # where the read carries a write (0xFC00), the plain analog read where it has none to carry
+    read = "0xFC00 (PWM set + analog read)" if actuation == "next_tick" else "analog read, then PWM set"
+    assert rt.devices and read in rt.devices[0]
     # the command the rig applied is the twin's kind of value: whole duty steps of 12/255 V
     steps = r["beam/pwm.y"] / (12.0 / 255)
     np.testing.assert_allclose(steps, np.round(steps), atol=1e-9)
 
 
 class _served_board:
-    """`gflow device serve` (the beam, 115200, 1 ms latency) in a subprocess; yields its pty."""
+    """`gflow device serve` (the beam, gflow's firmware, 115200, 1 ms latency) in a subprocess; yields its pty."""
 
     def __enter__(self) -> str:
         self.proc = subprocess.Popen([sys.executable, "-m", "gflow.cli", "device", "serve", "--listen", "pty",
-                                      "--baud", "115200", "--latency-ms", "1"],
+                                      "--firmware", "gflow", "--baud", "115200", "--latency-ms", "1"],
                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         return self.proc.stdout.readline().strip()
 
@@ -589,3 +596,110 @@ def test_serial_in_holds_the_latest_field_and_fails_when_the_lines_stop(tmp_path
     # t = 0: the run ends one timeout (0.2 s) after that
     assert 0.2 <= r.t[-1] <= 0.5 + 0.2 + 0.1
     assert "lines" in rt.devices[0] and "without the fields read" in rt.devices[0]
+
+
+# --- a hardware block the hardware layer knows only by its declaration ---------------------------
+
+class _Fan(Block):
+    """A fan on one PWM pin: duty round(255 u) for u in 0..1; its safe value keeps it turning."""
+
+    hardware = True
+    inputs = (Port("u", doc="speed, 0..1"),)
+    outputs = (Port("y", doc="the duty sent"),)
+    params = (Param("device", STR, doc="device"), Param("pin", INT, doc="PWM pin"),
+              Param("safe_duty", INT, default=40, doc="duty on every way out"),
+              Param("sample_time", FLOAT, "s", gt=0, doc="period"))
+    n_states = 1
+    direct_feedthrough = False
+
+    def hardware_io(self, p):
+        return IODecl(PWM_OUT, p.device, (p.pin,), "pin", actuation=NEXT_TICK, safe=float(p.safe_duty))
+
+    def output(self, t, x, u, p):
+        return x[0]
+
+    def update(self, t, x, u, p):
+        return np.array([np.floor(255 * np.clip(u[0], 0.0, 1.0) + 0.5)])
+
+
+class _Probe(Block):
+    """Raw ADC counts of two channels, as one output each."""
+
+    hardware = True
+    inputs = ()
+    outputs = (Port("a", doc="first channel"), Port("b", doc="second channel"))
+    params = (Param("device", STR, doc="device"), Param("sample_time", FLOAT, "s", gt=0, doc="period"))
+    n_states = 2
+    direct_feedthrough = False
+
+    def hardware_io(self, p):
+        return IODecl(ANALOG_IN, p.device, (3, 5), "device")
+
+    def output(self, t, x, u, p):
+        return x[0], x[1]
+
+    def update(self, t, x, u, p):
+        return x.copy()
+
+
+@pytest.fixture
+def own_blocks(monkeypatch):
+    for cls, name in ((_Fan, "test_fan"), (_Probe, "test_probe")):
+        monkeypatch.setattr(cls, "type_name", name)
+        monkeypatch.setattr(cls, "family", "tests")
+        monkeypatch.setitem(REGISTRY, name, cls)
+
+
+def test_a_block_type_of_its_own_is_driven_by_what_it_declares(tmp_path, own_blocks):
+    """Neither block type is known to the hardware layer: the fan's duty goes out with the next
+    tick's read (NEXT_TICK: one 0xFC00 frame a tick), its declared safe duty (40, not 0) is the
+    last one set, and the probe outputs the counts the board reads on A3 and A5."""
+    path = tmp_path / "fan.yaml"
+    path.write_text(textwrap.dedent("""\
+        gflow: 1
+        name: fan
+        simulation: {stop: 0.2}
+        blocks:
+          speed: {type: ramp, slope: 2.0}
+          fan:   {type: test_fan, device: nano, pin: 6, sample_time: 0.01}
+          probe: {type: test_probe, device: nano, sample_time: 0.01}
+        wires:
+          - speed -> fan
+        log: [speed.y, fan.y, probe.a, probe.b]
+        devices:
+          nano: {protocol: linx, port: /dev/null, baud: 9600}
+        """))
+    assert cli.main(["check", "--target", "hardware", str(path)]) == 0
+    with VirtualNano(listen="pty", baud=115200, latency_ms=0.2, plant=FixedPlant({3: 512, 5: 1001}),
+                     firmware="gflow") as board:
+        rt = realtime.run(str(path), devices={"nano": board.url})
+    assert rt.ended == "done", rt.message
+    assert "1 frame a tick: 0xFC00 (PWM set + analog read)" in rt.devices[0]
+    r = rt.result
+    ran = np.isfinite(r.extra["t_actual"])
+    np.testing.assert_array_equal(r["probe.a"][ran], 512.0)
+    np.testing.assert_array_equal(r["probe.b"][ran], 1001.0)
+    # each frame sets the duty the previous tick computed, round(255 * 2 t), t = 0, 0.01, ...
+    writes = [frame[6] for t, frame in pwm_frames(board)]
+    want = [int(np.floor(255 * min(2.0 * 0.01 * k, 1.0) + 0.5)) for k in range(21)]
+    assert writes[-1] == 40 and board.last_pwm[6] == 40
+    assert writes[:-1] and all(w in want for w in writes[:-1]) and writes[:-1] == sorted(writes[:-1])
+    np.testing.assert_array_equal(r["fan.y"][1:], [want[k] for k in range(len(r.t) - 1)])
+
+
+def test_a_declared_pin_the_board_does_not_have_is_reported_at_its_parameter(tmp_path, own_blocks, capsys):
+    path = tmp_path / "fan.yaml"
+    path.write_text(textwrap.dedent("""\
+        gflow: 1
+        name: fan
+        blocks:
+          speed: {type: constant, value: 0.5}
+          fan:   {type: test_fan, device: nano, pin: 7, sample_time: 0.01}
+        wires:
+          - speed -> fan
+        devices:
+          nano: {protocol: linx, port: /dev/null}
+        """))
+    assert cli.main(["check", "--target", "hardware", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}:5:" in err and "error[E442]" in err and "pin D7 cannot be PWM on a Nano" in err

@@ -1,4 +1,4 @@
-"""The real-time runner without a board: the stepper it shares with simulate(), wall-clock pacing on absolute deadlines, overrun policies, the streamed log, and the safe stop on every way out (gflow/realtime.py).
+"""The real-time runner without a board: the stepper it shares with simulate(), wall-clock pacing on absolute deadlines, overrun policies, the streamed log, and the safe stop on every way out (gflow/hardware/realtime.py).
 
 Devices here are fakes that record what the runner asks of them, in order; the LINX board
 itself is tests/test_hardware_run.py's. Timing assertions are on medians and on what
@@ -18,10 +18,11 @@ import numpy as np
 import pytest
 
 import gflow
-from gflow import realtime
+from gflow.hardware import realtime
 from gflow.block import REGISTRY, Block, Param, Port
 from gflow.errors import HardwareError
-from gflow.hardware.io import Device, DeviceConfig
+from gflow.hardware.device_config import DeviceConfig
+from gflow.hardware.io import Device
 from gflow.params import FLOAT
 from gflow.results import read_run
 from gflow.simulate import Simulation, simulate
@@ -113,7 +114,7 @@ class FakeDevice(Device):
 
 def runner(path, devices=(), policy="skip", out=None, status=False):
     checked, plan, system, _, _ = realtime.prepare_run(path, target="simulation")
-    T = realtime._tick_period(checked, plan, checked.settings)
+    T = realtime.tick_period(checked, plan, checked.settings)
     return realtime.RealtimeRun(system, checked.settings, T, devices, policy=policy, out=out, status=status)
 
 
@@ -201,7 +202,9 @@ def test_a_paced_run_follows_the_wall_clock_tick_by_tick(tmp_path, slow_block):
     # the ticks that ran began on their deadlines, a tick apart (a skipped one leaves a gap of 2)
     assert np.median(np.diff(ta[ran]) / np.diff(np.flatnonzero(ran))) == pytest.approx(TICK, rel=0.02)
     stats = rt.ticks.period_stats()
-    assert stats["p50"] == pytest.approx(np.median(np.diff(ta[ran])), rel=1e-9)
+    # p50 by nearest rank (numpy's inverted_cdf): a period some tick had, not a mean of two
+    assert stats["p50"] == pytest.approx(np.percentile(np.diff(ta[ran]), 50, method="inverted_cdf"), rel=1e-9)
+    assert stats["p50"] in np.diff(ta[ran])
     np.testing.assert_allclose(stats["max"], np.max(np.diff(ta[ran])), rtol=1e-12)
     # the file holds the same, with the nominal and the actual time of every sample
     back = read_run(out)
@@ -299,6 +302,66 @@ def test_sigterm_is_a_stop_too(tmp_path, slow_block):
     assert [c for c, _ in dev.calls[-2:]] == ["safe_stop", "close"]
 
 
+@pytest.mark.parametrize("signals,ended,status", [
+    ((signal.SIGTERM, signal.SIGTERM), "terminated", 143),
+    ((signal.SIGINT, signal.SIGINT), "interrupted", 130),
+    ((signal.SIGTERM, signal.SIGINT), "terminated", 143),
+])
+def test_a_second_signal_stops_at_once_with_the_first_ones_status(tmp_path, slow_block, signals, ended, status):
+    """The second signal interrupts the tick in progress (the first only asks to stop); the
+    exit status is the first one's: a second SIGTERM is still 143."""
+    def twice():
+        for sig in signals:
+            os.kill(os.getpid(), sig)
+
+    dev = FakeDevice({3: twice})
+    rt = runner(paced(tmp_path, stop=1.0), [dev]).run()
+    assert rt.ended == ended and rt.exit_status == status
+    kinds = [c for c, _ in dev.calls]
+    # cut short inside tick 3's read: its write never happened; the outputs were still set safe
+    assert kinds.count("before") == 4 and kinds.count("after") == 3
+    assert kinds[-2:] == ["safe_stop", "close"]
+
+
+def test_a_signal_during_the_open_runs_no_tick_and_writes_no_log(tmp_path, slow_block):
+    out = tmp_path / "run.csv"
+
+    class SignalledInOpen(FakeDevice):
+        def open(self):
+            super().open()
+            os.kill(os.getpid(), signal.SIGINT)
+
+    first, second = SignalledInOpen(), FakeDevice()
+    rt = runner(paced(tmp_path, stop=1.0), [first, second], out=str(out)).run()
+    assert rt.ended == "interrupted" and rt.exit_status == 130
+    assert rt.message == "interrupted while opening the devices, before the first tick"
+    assert [c for c, _ in first.calls] == ["open", "safe_stop", "close"]
+    assert [c for c, _ in second.calls] == ["close"]    # not opened once the stop was asked for
+    assert len(rt.result.t) == 0 and rt.ticks.ran == 0
+    assert not out.exists() and not rt.logged
+
+
+def test_a_failed_open_leaves_an_earlier_log_as_it_was(tmp_path, slow_block):
+    out = tmp_path / "run.csv"
+    out.write_text("t\n0.0\n")
+
+    class Absent(FakeDevice):
+        def open(self):
+            raise HardwareError("cannot open '/dev/ttyUSB9': no such port", device="fake", code="E401")
+
+    rt = runner(paced(tmp_path), [Absent()], out=str(out)).run()
+    assert rt.ended == "failed" and "before the first tick" in rt.message
+    assert out.read_text() == "t\n0.0\n" and not rt.logged
+    out.unlink()
+    rt = runner(paced(tmp_path), [Absent()], out=str(out)).run()
+    assert not out.exists()
+
+
+def test_a_log_that_cannot_be_written_is_refused_before_the_run(tmp_path, slow_block):
+    with pytest.raises(gflow.errors.UsageError, match="cannot write"):
+        runner(paced(tmp_path), [FakeDevice()], out=str(tmp_path / "no" / "such" / "run.csv")).run()
+
+
 def test_the_log_is_on_disk_as_the_run_goes(tmp_path, slow_block):
     out = tmp_path / "run.csv"
     seen = []
@@ -339,7 +402,7 @@ def test_tick_statistics_are_those_of_the_actual_times():
     p = s.period_stats()
     d = np.diff(s.t_actual)
     assert p["mean"] == pytest.approx(d.mean()) and p["max"] == pytest.approx(d.max())
-    assert p["p50"] == pytest.approx(np.median(d))
+    assert p["p50"] == pytest.approx(np.sort(d)[1])      # nearest rank: the 2nd of 4 (numpy's median: 2nd and 3rd)
     a = s.lateness_stats()
     assert a["max"] == pytest.approx(0.0005) and a["mean"] == pytest.approx(np.mean([1, 2, 1, 5, 1]) * 1e-4)
     assert "period: mean" in s.summary("skip")

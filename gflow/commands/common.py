@@ -28,6 +28,11 @@ def add_setting_options(p: argparse.ArgumentParser) -> None:
         g.add_argument(flag, dest=dest, type=typ, default=None, help=help_)
 
 
+def add_force_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--force", action="store_true",
+                   help="run even past the limits on steps, logged values and states (docs/format.md, Limits)")
+
+
 def add_set_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="BLOCK.PARAM=VALUE",
                    help="change a block parameter, e.g. --set pid.kp=8 --set beam.den=[1,8.1,5994]")

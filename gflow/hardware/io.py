@@ -1,181 +1,109 @@
-"""Binding a diagram's hardware blocks to its devices: what each real-time tick reads and writes, with one read and one write exchange per device.
+"""The devices of a real-time run and the hardware blocks bound to them: what each tick reads and writes, with one read and one write exchange per device.
 
-A tick of a real-time run (gflow/realtime.py) goes:
+A tick of a real-time run (gflow/hardware/realtime.py) goes:
 
-1. `before_hit` for every device: write the next_tick commands computed at the previous tick
-   and read the inputs, in ONE frame where the board has gflow's 0xFC00 (else a PWM set,
-   then an analog read); the readings land in the input blocks' `values` arrays;
+1. `before_hit` for every device: write the NEXT_TICK commands computed at the previous
+   tick and read the inputs, in ONE frame where the board has gflow's 0xFC00 (else a PWM
+   set, then an analog read); the readings are handed in to the input blocks' state;
 2. the diagram's sample hit at the tick: the input blocks output their readings, the output
    blocks put their new command (a signed duty, a level) in their state;
-3. `after_hit` for every device: write the same_tick commands (PWM set, digital write).
+3. `after_hit` for every device: write the AT_ONCE commands (PWM set, digital write).
 
-So a device with only next_tick outputs costs one round trip a tick, one with same_tick
-outputs two (read, then write). On every way out `safe_stop` sets every PWM pin and
-digital output of the device to 0, before `close`.
+So a device with only NEXT_TICK outputs costs one round trip a tick, one with AT_ONCE
+outputs two (read, then write). On every way out `safe_stop` sends every output its
+declared safe value (PWM 0, level 0), before `close`. What a block asks of its device is
+its IODecl (gflow/iodecl.py); nothing here knows a block type.
 """
 
 from __future__ import annotations
 
 import math
 import queue
-import re
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-import numpy as np
+from gflow.errors import DeviceTimeout, HardwareError, SimulationError
+from gflow.hardware.device_config import DeviceConfig
+from gflow.hardware.link import DEFAULT_RETRIES, RETRY_GAP_S
+from gflow.hardware.transport import DEFAULT_TIMEOUT_S
+from gflow.iodecl import ANALOG_IN, DIGITAL_OUT, PWM_OUT, IODecl
+from gflow.samplegrid import SampleGrid
 
-from gflow.block import Params
-from gflow.errors import NOWHERE, DeviceTimeout, HardwareError, Pos, SimulationError
-from gflow.hardware.transport import E_PORT_LOST
-
-PROTOCOLS = ("linx", "serial")
-DEVICE_KEYS = ("protocol", "port", "baud", "timeout", "retries", "boot_wait", "custom_command", "doc")
-SERIAL_DEFAULT_BAUD = 9600
-SAFE_STOP_BUDGET_S = 2.0        # how long the outputs are tried to be set to 0 at the end of a run
+SAFE_STOP_BUDGET_S = 2.0        # how long the outputs are tried to be set safe at the end of a run
 REOPEN_GAP_S = 0.2              # between attempts to reach a lost board again
-SERIAL_FIELD_RE = re.compile(r"[,;\s]+")
-READ_CHUNK = 4096
-MAX_LINE_BUFFER = 65536
+
+
+def stall_ridden_out_s(timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES,
+                       command_wire_s: float = 0.0) -> float:
+    """The longest stall of a board (answering nothing, losing what it receives) that a request
+    is sure to ride out: retries x max(timeout_s, RETRY_GAP_S), less a command's wire time.
+
+    How: after a silent attempt the client resends once its timeout has passed (never sooner
+    than RETRY_GAP_S, the board's partial-frame timeout and then some), retries times; a board
+    listening again when the last resend reaches it answers it. A board that goes silent as a
+    command's last byte reaches it has spent that command's wire time of the stall before the
+    first attempt's clock started: hence the less. Once a session knows its round trips, the
+    client also sends one early resend after a silence of a few round trips (gflow/hardware/
+    link.py), which adds up to one more timeout to what is ridden out (stall_fatal_s). With
+    the client's defaults (3 retries of 0.5 s) this is 1.5 s."""
+    return retries * max(timeout_s, RETRY_GAP_S) - command_wire_s
+
+
+def stall_fatal_s(timeout_s: float = DEFAULT_TIMEOUT_S, retries: int = DEFAULT_RETRIES) -> float:
+    """The stall, counted from the first command it swallows, past which a request surely ends
+    in DeviceTimeout: (1 + retries) x max(timeout_s, RETRY_GAP_S), the retries and at most
+    one early resend (which comes before its timeout) all lost. 2 s with the defaults."""
+    return (1 + retries) * max(timeout_s, RETRY_GAP_S)
 
 
 @dataclass
-class DeviceConfig:
-    """A checked `devices:` entry (port possibly overridden by --device)."""
+class BoundIO:
+    """A hardware block in a compiled run: its declaration, its sample grid, and its slot
+    Z[a:b] in the discrete state, where its readings are handed in or its command taken out."""
 
     name: str
-    protocol: str = "linx"
-    port: str | None = None
-    baud: int | None = None             # linx: the rate to switch to (None: the board's maximum)
-    timeout_s: float | None = None      # linx: per request (None: the client's default)
-    retries: int | None = None
-    boot_wait_s: float | None = None    # None: 2 s for a device path, 0 for a URL or a pty
-    custom_command: bool = True         # linx: use gflow's 0xFC00 where the board has it
-    pos: Pos = NOWHERE
-
-
-def collect_entries(diagram, target: str = "hardware") -> dict[str, tuple[dict, Pos]]:
-    """Every `devices:` entry in the diagram and the subsystems it uses under target; an
-    entry in an including diagram wins over one of the same name in a part it includes."""
-    found: dict[str, tuple[dict, Pos]] = {}
-
-    def walk(d, seen):
-        if id(d) in seen:
-            return
-        seen.add(id(d))
-        for name, entry in d.devices.items():
-            found.setdefault(name, (entry, d.device_pos.get(name, d.pos)))
-        for spec in d.blocks.values():
-            chosen = spec.hardware if (target == "hardware" and spec.hardware is not None) else spec
-            if chosen.subsystem is not None:
-                walk(chosen.subsystem, seen)
-
-    walk(diagram, set())
-    return found
-
-
-def parse_device(name: str, entry: dict, pos: Pos, url: str | None = None):
-    """(DeviceConfig, [(pos, what, why, fix)]) of one `devices:` entry; url overrides its port."""
-    from gflow.errors import did_you_mean
-    from gflow.loader import INVALID
-    from gflow.params import ParamTypeError, to_float
-
-    problems = []
-    cfg = DeviceConfig(name, pos=pos)
-
-    def where(key):
-        v = entry.get(key)
-        return getattr(v, "pos", pos) if v is not None else pos
-
-    for key, v in entry.items():
-        if key not in DEVICE_KEYS:
-            problems.append((getattr(v, "key_pos", None) or getattr(v, "pos", pos), f"unknown key '{key}' in device '{name}'",
-                             "a device entry has: " + ", ".join(DEVICE_KEYS), did_you_mean(key, DEVICE_KEYS) or
-                             f"remove '{key}'"))
-    values = {k: v.value for k, v in entry.items() if k in DEVICE_KEYS and v.value is not INVALID}
-    protocol = values.get("protocol", "linx")
-    if protocol not in PROTOCOLS:
-        problems.append((where("protocol"), f"device '{name}': unknown protocol {protocol!r}",
-                         "gflow talks linx (a LINX board: stock LINX or gflow's firmware) or serial (text lines)",
-                         did_you_mean(str(protocol), PROTOCOLS) or "write protocol: linx"))
-    else:
-        cfg.protocol = protocol
-    port = url if url is not None else values.get("port")
-    if port is not None and (not isinstance(port, str) or not port.strip()):
-        problems.append((where("port"), f"device '{name}': port must be a device path or URL, got {port!r}", "",
-                         "write e.g. port: /dev/ttyUSB0 or port: socket://127.0.0.1:5555"))
-    else:
-        cfg.port = port.strip() if isinstance(port, str) else None
-    for key, attr, kind, ok, text in (
-            ("baud", "baud", int, lambda v: v > 0, "a positive whole number, e.g. 115200"),
-            ("timeout", "timeout_s", float, lambda v: v > 0, "a positive number of seconds, e.g. 0.25"),
-            ("retries", "retries", int, lambda v: v >= 0, "a whole number >= 0, e.g. 2"),
-            ("boot_wait", "boot_wait_s", float, lambda v: v >= 0, "a number of seconds >= 0, e.g. 2.0")):
-        if key not in values:
-            continue
-        raw = values[key]
-        try:
-            if isinstance(raw, bool):
-                raise ParamTypeError("a boolean")
-            num = to_float(raw)
-            if kind is int and num != int(num):
-                raise ParamTypeError("not whole")
-            num = kind(num)
-            if not ok(num):
-                raise ParamTypeError("out of range")
-        except (ParamTypeError, ValueError, OverflowError):
-            problems.append((where(key), f"device '{name}': bad {key} {raw!r}", "", f"write {key}: {text}"))
-            continue
-        setattr(cfg, attr, num)
-    if "custom_command" in values:
-        if isinstance(values["custom_command"], bool):
-            cfg.custom_command = values["custom_command"]
-        else:
-            problems.append((where("custom_command"), f"device '{name}': custom_command must be true or false", "",
-                             "write custom_command: false to never use gflow's 0xFC00"))
-    if cfg.port is None:
-        problems.append((pos, f"device '{name}' has no port", "a hardware run opens the device's port",
-                         f"add 'port: /dev/ttyUSB0' to the device, or run with --device {name}=URL"))
-    return cfg, problems
-
-
-@dataclass
-class BoundBlock:
-    """A hardware block in a compiled run: its atom, its parameters (with `values` for an
-    input block) and, for an output block, where its command is in the discrete state."""
-
-    index: int
-    name: str
-    kind: str
-    params: Params
-    z: int | None = None
-    sent: float | None = None   # digital_out: the level last written
-    period: float = 0.0         # its sample time; 0: every tick
-    offset: float = 0.0
+    type_name: str
+    decl: IODecl
+    slot: tuple[int, int]
+    grid: SampleGrid
+    sent: float | None = None   # a digital output: the level last written
 
     def due(self, t: float) -> bool:
         """Whether t is one of this block's sample hits (a slower block talks every few ticks)."""
-        if not self.period:
-            return True
-        k = round((t - self.offset) / self.period)
-        return k >= 0 and abs(t - (self.offset + k * self.period)) <= 1e-9 * max(self.period, abs(t))
+        return self.grid.is_hit(t)
+
+    def hand_in(self, Z, values) -> None:
+        """Give an input block the tick's readings: its state, which it outputs at its hit."""
+        a, b = self.slot
+        Z[a:b] = values
+
+    def command(self, Z, t: float) -> float:
+        """An output block's command, as its last hit computed it (E311 when not finite)."""
+        value = float(Z[self.slot[0]])
+        if not math.isfinite(value):
+            raise SimulationError(f"its command is {value}: nothing can be sent to device '{self.decl.device}'",
+                                  t=t, block=self.name, code="E311")
+        return value
 
 
-def _due(blocks: list[BoundBlock], t: float) -> list[BoundBlock]:
-    return [b for b in blocks if b.due(t)]
-
-
-def _bound_params(params: Params) -> Params:
-    p = Params(**params.as_dict())
-    if "values" in p:
-        p.values = np.array(p.values, dtype=float)  # the device's own array, filled each tick
-    return p
+def _duty_map(commands) -> dict[int, int]:
+    """pin -> duty of (pins, signed duty) pairs: one pin takes the duty, two take + on the first
+    and - on the second (a dual-PWM driver such as the MDD3A)."""
+    duties: dict[int, int] = {}
+    for pins, value in commands:
+        s = int(value)
+        if len(pins) == 2:
+            duties[pins[0]], duties[pins[1]] = (s, 0) if s >= 0 else (0, -s)
+        else:
+            duties[pins[0]] = s
+    return duties
 
 
 class Device:
     """What the real-time runner drives; subclasses talk one protocol."""
 
-    def __init__(self, config: DeviceConfig, blocks: list[BoundBlock]):
+    def __init__(self, config: DeviceConfig, blocks: list[BoundIO]):
         self.config = config
         self.name = config.name
         self.blocks = blocks
@@ -191,7 +119,7 @@ class Device:
         pass
 
     def safe_stop(self) -> str | None:
-        """Drive every output to 0; None when done, else why it could not be."""
+        """Send every output its safe value; None when done, else why it could not be."""
         return None
 
     def close(self) -> None:
@@ -246,40 +174,40 @@ class _Worker:
         self._thread.join(timeout=1.0)
 
 
-def _command(Z, b: BoundBlock, t: float) -> float:
-    value = float(Z[b.z])
-    if not math.isfinite(value):
-        raise SimulationError(f"its command is {value}: nothing can be sent to device '{b.params.device}'",
-                              t=t, block=b.name, code="E311")
-    return value
-
-
-def _channels(analog: list[BoundBlock]) -> list[int]:
+def _channels(analog: list[BoundIO]) -> list[int]:
     """The analog channels these blocks read, each once, in the order they first appear."""
     channels: list[int] = []
     for b in analog:
-        for c in b.params.channel_list:
+        for c in b.decl.channels:
             if c not in channels:
                 channels.append(c)
     return channels
 
 
-class LinxDevice(Device):
-    """A LINX board (stock LINX firmware or gflow's): analog_in, pwm_out, digital_out."""
+def _due(blocks: list[BoundIO], t: float) -> list[BoundIO]:
+    return [b for b in blocks if b.due(t)]
 
-    def __init__(self, config: DeviceConfig, blocks: list[BoundBlock]):
+
+def _of(blocks: list[BoundIO], kind: str, next_tick: bool | None = None) -> list[BoundIO]:
+    return [b for b in blocks if b.decl.kind == kind and (next_tick is None or b.decl.next_tick == next_tick)]
+
+
+class LinxDevice(Device):
+    """A LINX board (stock LINX firmware or gflow's): analog inputs, PWM and digital outputs."""
+
+    def __init__(self, config: DeviceConfig, blocks: list[BoundIO]):
         super().__init__(config, blocks)
         self.client = None
-        self.analog = [b for b in blocks if b.kind == "analog_in"]
-        self.pwm_next = [b for b in blocks if b.kind == "pwm_out" and b.params.delayed]
-        self.pwm_same = [b for b in blocks if b.kind == "pwm_out" and not b.params.delayed]
-        self.dig_next = [b for b in blocks if b.kind == "digital_out" and b.params.delayed]
-        self.dig_same = [b for b in blocks if b.kind == "digital_out" and not b.params.delayed]
+        self.analog = _of(blocks, ANALOG_IN)
+        self.pwm_next, self.pwm_same = _of(blocks, PWM_OUT, True), _of(blocks, PWM_OUT, False)
+        self.dig_next, self.dig_same = _of(blocks, DIGITAL_OUT, True), _of(blocks, DIGITAL_OUT, False)
         self.channels = _channels(self.analog)
         self._scale = {b.name: 1.0 for b in self.analog}
-        self.pwm_pins = sorted({pin for b in self.pwm_next + self.pwm_same for pin in b.params.pin_list})
-        self.digital_pins = sorted({int(b.params.pin) for b in self.dig_next + self.dig_same})
+        self.pwm_pins = sorted({pin for b in self.pwm_next + self.pwm_same for pin in b.decl.channels})
+        self.digital_pins = sorted({pin for b in self.dig_next + self.dig_same for pin in b.decl.channels})
         self.reopened = 0
+        self.zeroed_by: str | None = None   # after safe_stop: 'pwm' (duty 0) or 'digital' (pins written LOW)
+        self._session = None                # (LinkStats, exchange used) of the run's session, kept once it ends
         self._worker: _Worker | None = None
 
     def _open_client(self):
@@ -296,33 +224,21 @@ class LinxDevice(Device):
 
     def open(self) -> None:
         self.client = self._open_client()
+        self._session = (self.client.stats, self.client.exchange_supported)
         if self.pwm_same or self.dig_same:
             self._worker = _Worker(f"gflow {self.name} writes")
         ref = self.client.info.ai_reference_uv * 1e-6
-        self._scale = {b.name: ref / b.params.divisor if b.params.unit == "volts" else 1.0 for b in self.analog}
-
-    @property
-    def combined(self) -> bool:
-        """Whether a tick's read and next_tick writes go in one 0xFC00 frame."""
-        return bool(self.client is not None and self.client.exchange_supported)
+        self._scale = {b.name: ref / b.decl.full_scale if b.decl.full_scale else 1.0 for b in self.analog}
 
     def _duties(self, blocks, Z, t) -> dict[int, int]:
-        duties: dict[int, int] = {}
-        for b in blocks:
-            s = int(_command(Z, b, t))
-            pins = b.params.pin_list
-            if len(pins) == 2:
-                duties[pins[0]], duties[pins[1]] = (s, 0) if s >= 0 else (0, -s)
-            else:
-                duties[pins[0]] = s
-        return duties
+        return _duty_map((b.decl.channels, b.command(Z, t)) for b in blocks)
 
     def _levels(self, blocks, Z, t) -> dict[int, int]:
         levels = {}
         for b in blocks:
-            level = _command(Z, b, t)
+            level = b.command(Z, t)
             if level != b.sent:
-                levels[int(b.params.pin)] = int(level)
+                levels.update({pin: int(level) for pin in b.decl.channels})
                 b.sent = level
         return levels
 
@@ -331,8 +247,41 @@ class LinxDevice(Device):
         if self._worker is not None:
             self._worker.wait()
 
+    def _timeout_retries(self) -> tuple[float, int]:
+        """The requests' timeout and retries: the entry's, else the client's defaults."""
+        c = self.config
+        return (DEFAULT_TIMEOUT_S if c.timeout_s is None else c.timeout_s,
+                DEFAULT_RETRIES if c.retries is None else c.retries)
+
+    def stall_budget_s(self) -> float:
+        """How long this device's board may stall and the run go on (stall_ridden_out_s with the
+        entry's timeout and retries, less the wire time of the longest command a tick sends)."""
+        from gflow.hardware import linx
+        c = self.config
+        timeout, retries = self._timeout_retries()
+        baud = self.client.baud if self.client is not None else (c.baud or linx.DEFAULT_BAUD)
+        longest = linx.build_command(0, linx.CMD_GFLOW_EXCHANGE,     # no shorter than a PWM set or a read
+                                     linx.encode_exchange(self.channels, self.pwm_pins, [0] * len(self.pwm_pins)))
+        return stall_ridden_out_s(timeout, retries, linx.wire_time_s(len(longest), baud))
+
+    def _explained(self, exc: DeviceTimeout) -> DeviceTimeout:
+        """A request's DeviceTimeout, with how long a stall the run would have ridden out and what to change."""
+        timeout, retries = self._timeout_retries()
+        text = str(exc).removeprefix(f"error[{exc.code}]: device '{exc.device}': ")
+        return DeviceTimeout(f"{text}; the board was silent longer than the {self.stall_budget_s():.3g} s a run "
+                             f"is sure to ride out ({retries} retries x {timeout:g} s timeout); for a board that stalls "
+                             "longer, raise `retries` or `timeout` in its device entry", device=self.name)
+
     def before_hit(self, Z, t: float) -> None:
-        """At a tick, before the diagram's hits: the next_tick writes and the analog reads due now."""
+        """At a tick, before the diagram's hits: the next_tick writes and the analog reads due now
+        (one 0xFC00 frame where the board has it and there is a PWM duty to send; a plain analog
+        read, the shorter frame, when there is none)."""
+        try:
+            self._tick_io(Z, t)
+        except DeviceTimeout as exc:
+            raise self._explained(exc) from exc
+
+    def _tick_io(self, Z, t: float) -> None:
         self._wait_writes()
         client = self.client
         dig_next = _due(self.dig_next, t)
@@ -344,12 +293,14 @@ class LinxDevice(Device):
         duties = self._duties(pwm_next, Z, t) if pwm_next else None
         analog = _due(self.analog, t)
         channels = self.channels if len(analog) == len(self.analog) else _channels(analog)
-        if channels or duties:
+        if duties:
             counts = client.exchange(channels, pwm=duties)
+        elif channels:
+            counts = client.analog_read(channels)
+        if channels:
             for b in analog:
-                vals, scale = b.params.values, self._scale[b.name]
-                for n, c in enumerate(b.params.channel_list):
-                    vals[n] = counts[channels.index(c)] * scale
+                scale = self._scale[b.name]
+                b.hand_in(Z, [counts[channels.index(c)] * scale for c in b.decl.channels])
 
     def after_hit(self, Z, t: float) -> None:
         """After the hits: the same_tick writes due now, in flight while the loop integrates on."""
@@ -387,9 +338,10 @@ class LinxDevice(Device):
                 if self._lost():
                     self._reopen()
                 if self.pwm_pins:
-                    self.client.pwm_set({pin: 0 for pin in self.pwm_pins})
+                    self._safe_pwm()
                 if self.digital_pins:
-                    self.client.digital_write({pin: 0 for pin in self.digital_pins})
+                    self.client.digital_write({pin: int(b.decl.safe) for b in self.dig_next + self.dig_same
+                                               for pin in b.decl.channels})
                 self.outputs_zeroed = True
                 return None
             except HardwareError as exc:
@@ -401,6 +353,17 @@ class LinxDevice(Device):
         return (f"could not set the outputs of device '{self.name}' to 0 within {SAFE_STOP_BUDGET_S:g} s "
                 f"({problem}); the board keeps its last outputs until it resets or loses power")
 
+    def _safe_pwm(self) -> None:
+        """Every PWM output to its safe duty: the 0s by the client's safe_zero (duty 0, or the pins
+        written LOW where the board refuses that), any other in one PWM frame."""
+        blocks = self.pwm_next + self.pwm_same
+        zero = sorted({pin for b in blocks if b.decl.safe == 0 for pin in b.decl.channels})
+        other = _duty_map((b.decl.channels, b.decl.safe) for b in blocks if b.decl.safe != 0)
+        if zero:
+            self.zeroed_by = self.client.safe_zero(zero)
+        if other:
+            self.client.pwm_set(other)
+
     def _reopen(self) -> None:
         """The link was lost: open a new session (a real Nano resets on open, outputs off)."""
         old, self.client = self.client, None
@@ -409,8 +372,8 @@ class LinxDevice(Device):
                 old.close()
             except HardwareError:
                 pass    # the port is gone already
-        self.reopened += 1
         self.client = self._open_client()
+        self.reopened += 1
 
     def close(self) -> None:
         if self._worker is not None:
@@ -421,7 +384,6 @@ class LinxDevice(Device):
             self._worker.stop()
             self._worker = None
         if self.client is not None:
-            self._last = (self.client.stats, self.client.exchange_supported)
             try:
                 self.client.close()
             except HardwareError:
@@ -433,189 +395,39 @@ class LinxDevice(Device):
 
     @property
     def link_stats(self):
-        """The session's LinkStats (frames, retries, round trips), also after close."""
-        if self.client is not None:
-            return self.client.stats
-        return self._last[0] if hasattr(self, "_last") else None
+        """The run's session's LinkStats (frames, retries, round trips): also after close and after
+        a lost link (not those of a session opened again to set the outputs to 0); None before open."""
+        return self._session[0] if self._session is not None else None
 
     def frames_a_tick(self, exchange_supported) -> str:
         """What a tick sends, e.g. '1 frame a tick: 0xFC00 (PWM set + analog read)'."""
         parts = []
         if self.dig_next:
             parts.append("digital write (when a level changes)")
-        if self.channels or self.pwm_next:
-            if exchange_supported:
-                what = " + ".join(w for w, on in (("PWM set", self.pwm_next), ("analog read", self.channels)) if on)
-                parts.append(f"0xFC00 ({what})")
-            else:
-                parts += [w for w, on in (("PWM set", self.pwm_next), ("analog read", self.channels)) if on]
+        if self.pwm_next and exchange_supported:
+            what = " + ".join(w for w, on in (("PWM set", self.pwm_next), ("analog read", self.channels)) if on)
+            parts.append(f"0xFC00 ({what})")
+        else:   # nothing to write with the read: the plain analog read is the shorter frame
+            parts += [w for w, on in (("PWM set", self.pwm_next), ("analog read", self.channels)) if on]
         if self.pwm_same:
             parts.append("PWM set")
         if self.dig_same:
             parts.append("digital write (when a level changes)")
         n = sum(1 for p in parts if "when" not in p)
-        slower = any(b.period and abs(b.period - min(x.period for x in self.blocks)) > 1e-12 for b in self.blocks)
+        slower = len({b.grid.period for b in self.blocks}) > 1
         most = "at most " if slower else ""  # a slower block's frames go out every few ticks
         return f"{most}{n} frame{'s' if n != 1 else ''} a tick: {', then '.join(parts) or 'none'}"
 
     def summary(self) -> str:
-        if self.client is not None:
-            stats, exchange = self.client.stats, self.client.exchange_supported
-        elif hasattr(self, "_last"):
-            stats, exchange = self._last
-        else:
+        """What the run's session did (kept after a lost link), and how the outputs were zeroed
+        where that was not the usual PWM 0."""
+        if self._session is None:
             return self.describe() + ": not opened"
-        return f"{self.describe()}: {self.frames_a_tick(exchange)}; {stats.summary()}"
-
-
-class SerialDevice(Device):
-    """A board streaming text lines on a serial port: serial_in blocks pick numbered fields."""
-
-    def __init__(self, config: DeviceConfig, blocks: list[BoundBlock]):
-        super().__init__(config, blocks)
-        self.port = None
-        self._buf = bytearray()
-        self._latest: dict[int, float] = {}
-        self._seen: dict[int, float] = {}
-        self.lines = 0
-        self.bad_lines = 0
-        self.fields = sorted({int(b.params.field) for b in blocks})
-
-    def open(self) -> None:
-        from gflow.hardware.transport import open_transport
-        self.port = open_transport(self.config.port, self.config.baud or SERIAL_DEFAULT_BAUD, timeout_s=0,
-                                   name=self.name)
-        if self.config.boot_wait_s:
-            time.sleep(self.config.boot_wait_s)
-        start = time.monotonic()
-        self._seen = {f: start for f in self.fields}   # the timeouts count from the open
-        wait = max(b.params.timeout for b in self.blocks)
-        while time.monotonic() - start < wait:
-            self._read()
-            if all(f in self._latest for f in self.fields):
-                break
-            time.sleep(0.002)
-        self._check(time.monotonic(), first=True)
-
-    def _read(self) -> None:
-        import serial
-        got = 0
-        while True:  # everything that has arrived (the port does not block: timeout 0)
-            try:
-                data = self.port.read(READ_CHUNK)
-            except (serial.SerialException, OSError) as exc:
-                raise HardwareError(f"lost the link on '{self.config.port}' while reading lines: {exc}",
-                                    device=self.name, code=E_PORT_LOST) from exc
-            self._buf += data
-            got += len(data)
-            if len(data) < READ_CHUNK:
-                break
-        if not got:
-            return
-        if len(self._buf) > MAX_LINE_BUFFER:  # no newline for that long: not a line, keep the end
-            del self._buf[:-READ_CHUNK]
-            self.bad_lines += 1
-        now = time.monotonic()
-        while True:
-            end = self._buf.find(b"\n")
-            if end < 0:
-                break
-            line = bytes(self._buf[:end]).decode("ascii", "replace").strip()
-            del self._buf[:end + 1]
-            if line:
-                self._parse(line, now)
-
-    def _parse(self, line: str, now: float) -> None:
-        self.lines += 1
-        tokens = SERIAL_FIELD_RE.split(line)
-        good = False
-        for f in self.fields:
-            if f < len(tokens):
-                text = re.split(r"[:=]", tokens[f])[-1]
-                try:
-                    value = float(text)
-                except ValueError:
-                    continue
-                if math.isfinite(value):
-                    self._latest[f] = value
-                    self._seen[f] = now
-                    good = True
-        if not good:
-            self.bad_lines += 1
-
-    def _check(self, now: float, first: bool = False) -> None:
-        for b in self.blocks:
-            f = int(b.params.field)
-            if now - self._seen[f] > b.params.timeout or f not in self._latest:
-                said = "no line" if first else "no new line"
-                raise DeviceTimeout(f"{said} with field {f} (for serial_in '{b.name}') came from '{self.config.port}' "
-                                    f"for {b.params.timeout:g} s ({self.lines} lines, {self.bad_lines} without the "
-                                    f"fields read): is the board streaming, at {self.config.baud or SERIAL_DEFAULT_BAUD} "
-                                    f"baud?", device=self.name)
-
-    def before_hit(self, Z, t: float) -> None:
-        self._read()
-        self._check(time.monotonic())
-        for b in self.blocks:
-            b.params.values[0] = self._latest[int(b.params.field)]
-
-    def close(self) -> None:
-        if self.port is not None:
-            self.port.close()
-            self.port = None
-
-    def describe(self) -> str:
-        return f"device '{self.name}' (text lines on {self.config.port})"
-
-    def summary(self) -> str:
-        return f"{self.describe()}: {self.lines} lines, {self.bad_lines} without the fields read"
-
-
-DEVICE_CLASSES = {"linx": LinxDevice, "serial": SerialDevice}
-
-
-@dataclass
-class Binding:
-    """The devices of a run and the parameters that bind the hardware blocks to them."""
-
-    devices: list[Device] = field(default_factory=list)
-    params: dict[int, Params] = field(default_factory=dict)
-    blocks: list[BoundBlock] = field(default_factory=list)
-
-    def attach(self, system) -> None:
-        self.system = system
-
-    @property
-    def outputs(self) -> list[BoundBlock]:
-        return [b for b in self.blocks if b.z is not None]
-
-
-def bind(checked, plan, urls: dict[str, str] | None = None) -> Binding:
-    """Bind every hardware block of a checked (target hardware) diagram to its device.
-
-    The diagram must have passed gflow.hardware_check.check_hardware: devices exist and
-    their entries are valid. Returns the devices (not opened yet) and the parameter
-    overrides to compile the plan with (compile_plan(plan, params=binding.params)).
-    """
-    urls = urls or {}
-    entries = collect_entries(checked.diagram, checked.target)
-    by_device: dict[str, list[BoundBlock]] = {}
-    binding = Binding()
-    for i, atom in enumerate(checked.atoms):
-        info = atom.info
-        if not getattr(info.block, "hardware", False):
-            continue
-        p = _bound_params(info.params)
-        z = plan.z_slices[i][0] if i in plan.z_slices else None
-        period, offset = info.timing if isinstance(info.timing, tuple) else (0.0, 0.0)
-        b = BoundBlock(i, info.name, info.block.type_name, p, z, period=period, offset=offset)
-        binding.params[i] = p
-        binding.blocks.append(b)
-        by_device.setdefault(p.device, []).append(b)
-    for name, blocks in by_device.items():
-        entry, pos = entries[name]
-        cfg, problems = parse_device(name, entry, pos, urls.get(name))
-        if problems:
-            raise HardwareError(f"device '{name}': {problems[0][1]}", device=name, code="E441")
-        binding.devices.append(DEVICE_CLASSES[cfg.protocol](cfg, blocks))
-    return binding
+        stats, exchange = self._session
+        text = f"{self.describe()}: {self.frames_a_tick(exchange)}; {stats.summary()}"
+        if self.reopened:
+            text += "; the link was lost: a new session was opened to set the outputs to 0"
+        if self.zeroed_by == "digital":
+            pins = ", ".join(f"D{p}" for p in self.pwm_pins)
+            text += f"; the board refused PWM duty 0: {pins} written LOW by digital write instead"
+        return text

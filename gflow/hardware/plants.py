@@ -6,9 +6,11 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-ADC_BITS = 10
-ADC_MAX = (1 << ADC_BITS) - 1
-ADC_REFERENCE_V = 5.0
+from gflow.hardware.boards import NANO
+
+ADC_BITS = NANO.adc_bits                # the virtual board is a Nano: its ADC
+ADC_MAX = NANO.adc_max
+ADC_REFERENCE_V = NANO.adc_reference_v
 
 # The seed paper's rig (seed/maglev-paper.tex): beam transfer function, eq. (transfer function),
 # displacement in mm per coil volt; the Hall sensor calibration table, displacement mm -> volts.
@@ -222,6 +224,23 @@ class BeamPlant(Plant):
                 f"y = {self.offset_mm:g} mm + 337.5/(s^2+8.1s+5994) u, Hall on A{self.hall_channel}")
 
 
+def _checked_plan(path: str):
+    """(diagram, checked, plan) of a diagram file, from the engine's modules; DiagramError lists its mistakes."""
+    from gflow.check import check_diagram
+    from gflow.errors import DiagnosticSink
+    from gflow.library import load_library
+    from gflow.loader import load_diagram
+    from gflow.plan import build_plan
+
+    load_library()
+    sink = DiagnosticSink()
+    diagram = load_diagram(path, sink)
+    checked = check_diagram(diagram, sink)
+    plan = build_plan(checked, sink) if checked is not None else None
+    sink.raise_if_errors()
+    return diagram, checked, plan
+
+
 PLANT_HORIZON_S = 1.0e5   # how long a diagram plant can run: after it, its output stays put
 
 
@@ -237,14 +256,13 @@ class DiagramPlant(Plant):
 
     def __init__(self, path: str, *, supply_v: float = SUPPLY_V, pin_forward: int = PIN_FORWARD,
                  pin_backward: int = PIN_BACKWARD, hall_channel: int = HALL_CHANNEL,
-                 reference_v: float = ADC_REFERENCE_V, set: dict | None = None):
-        from gflow import api
+                 reference_v: float = ADC_REFERENCE_V):
         from gflow.block import Params
         from gflow.compile import compile_plan
         from gflow.errors import Diagnostic, DiagramError, Pos
         from gflow.settings import replace_settings
 
-        diagram, checked, plan = api.check(path, set=set)
+        diagram, checked, plan = _checked_plan(path)
         top = diagram.blocks
         missing = [f"an inport 'u'" for _ in [0] if top.get("u") is None or top["u"].type != "inport"]
         missing += [f"an outport 'y'" for _ in [0] if top.get("y") is None or top["y"].type != "outport"]

@@ -6,8 +6,8 @@ simulation). Tick k is due at D_k = D_0 + k T on a monotonic clock (computed fro
 accumulated). Between ticks the loop integrates the continuous parts up to t_k with the
 chosen solver, sleeps until 0.5 ms before D_k and spins the rest; then, at D_k:
 
-1. each device's `before_hit` (gflow.hardware.io): next_tick writes and the reads, one frame
-   where the board has gflow's 0xFC00;
+1. each device's `before_hit` (gflow/hardware/io.py): next_tick writes and the reads, one
+   frame where the board has gflow's 0xFC00;
 2. the diagram's events at t_k (sample hits, the logged row);
 3. each device's `after_hit`: the same_tick writes.
 
@@ -16,12 +16,16 @@ overrun. Policy `skip` (default) runs no I/O for the ticks whose deadline has pa
 diagram still computes them, on held inputs, and logs them with t_actual = NaN) and resumes
 at the next deadline; `stop` ends the run. The log is written and flushed as the run goes
 (with --out FILE.csv), one row a tick: the nominal time t, the signals, t_actual (when the
-tick's exchange began, on the run's clock) and lateness (t_actual - t).
+tick's exchange began, on the run's clock) and lateness (t_actual - t); the file is created
+with the first row, so a run without a tick leaves none.
+
+Ctrl-C or SIGTERM is a request: no tick's I/O starts after it (one during the open lets the
+open finish, then runs no tick); a second one stops at once. The first decides the exit.
 
 On every way out (stop time, Ctrl-C or SIGTERM, a block that raises, a lost or silent
-device, an overrun under `stop`) every pwm_out and digital_out is set to 0 before the
-ports close. Exit status: 0 done, 1 a failure (the message says what, where and when),
-130 Ctrl-C, 143 SIGTERM.
+device, an overrun under `stop`) every output is set to its safe value (PWM 0, level 0)
+before the ports close. Exit status: 0 done, 1 a failure (the message says what, where and when),
+130 Ctrl-C, 143 SIGTERM (gflow/hardware/tickstats.py: what the clock did).
 """
 
 from __future__ import annotations
@@ -38,8 +42,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import DiagnosticSink, GflowError, SimulationError, format_diagnostics
-from .results import Result
+from gflow.errors import DiagnosticSink, GflowError, SimulationError
+from gflow.hardware.tickstats import TickStats
+from gflow.results import Result
+from gflow.samplegrid import SampleGrid
+
+__all__ = ["RealtimeRun", "RealtimeResult", "TickStats", "OverrunError", "LogWriteError", "prepare_run", "run",
+           "tick_period"]
 
 SPIN_S = 0.5e-3             # the last part of a wait is spun, not slept: a sleep wakes up to ~0.1 ms late
 SWITCH_INTERVAL_S = 1e-4    # the interpreter's thread switch interval during a run (default 5 ms)
@@ -47,75 +56,14 @@ STATUS_TTY_S = 0.25         # live status line: how often on a terminal
 STATUS_PIPE_S = 1.0         # ... and as plain lines when stderr is not a terminal
 POLICIES = ("skip", "stop")
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 130, 143
-TIME_TOL = 1e-9
 
 
 class OverrunError(SimulationError):
     """A tick could not start on time and the overrun policy is `stop`."""
 
 
-@dataclass
-class TickStats:
-    """What the clock did: one entry per tick run (skipped ticks are counted, not timed)."""
-
-    period_s: float
-    planned: int = 0
-    t_nominal: list = field(default_factory=list)
-    t_actual: list = field(default_factory=list)
-    io_s: list = field(default_factory=list)      # the tick's exchanges
-    busy_s: list = field(default_factory=list)    # exchanges + hit + integrating to the next tick
-    skipped: int = 0
-    overruns: int = 0
-
-    @property
-    def ran(self) -> int:
-        return len(self.t_actual)
-
-    def periods(self) -> np.ndarray:
-        return np.diff(np.asarray(self.t_actual, dtype=float))
-
-    def lateness(self) -> np.ndarray:
-        return np.asarray(self.t_actual, dtype=float) - np.asarray(self.t_nominal, dtype=float)
-
-    def period_stats(self) -> dict:
-        p = self.periods()
-        if not p.size:
-            return {}
-        return dict(mean=float(p.mean()), p50=float(np.percentile(p, 50)), p99=float(np.percentile(p, 99)),
-                    max=float(p.max()), min=float(p.min()))
-
-    def lateness_stats(self) -> dict:
-        a = self.lateness()
-        if not a.size:
-            return {}
-        return dict(mean=float(a.mean()), p50=float(np.percentile(a, 50)), p99=float(np.percentile(a, 99)),
-                    max=float(a.max()))
-
-    def busy_stats(self) -> dict:
-        out = {}
-        for name, values in (("busy", self.busy_s), ("io", self.io_s)):
-            a = np.asarray(values, dtype=float)
-            if a.size:
-                out[name] = dict(mean=float(a.mean()), p99=float(np.percentile(a, 99)), max=float(a.max()))
-        return out
-
-    def summary(self, policy: str) -> str:
-        ms = 1e3
-        lines = [f"real time: tick {self.period_s * ms:g} ms, {self.ran} of {self.planned} ticks run, "
-                 f"{self.skipped} skipped, {self.overruns} overrun{'s' if self.overruns != 1 else ''} "
-                 f"(policy {policy})"]
-        p = self.period_stats()
-        if p:
-            lines.append(f"  period: mean {p['mean'] * ms:.3f} ms, p50 {p['p50'] * ms:.3f}, p99 {p['p99'] * ms:.3f}, "
-                         f"max {p['max'] * ms:.3f} (achieved {1 / p['mean']:.1f} Hz)")
-        a = self.lateness_stats()
-        if a:
-            lines.append(f"  lateness: mean {a['mean'] * ms:.3f} ms, p99 {a['p99'] * ms:.3f}, max {a['max'] * ms:.3f}")
-        b = self.busy_stats()
-        if "busy" in b:
-            lines.append(f"  busy a tick: mean {b['busy']['mean'] * ms:.3f} ms (exchanges {b['io']['mean'] * ms:.3f}), "
-                         f"p99 {b['busy']['p99'] * ms:.3f}, max {b['busy']['max'] * ms:.3f}")
-        return "\n".join(lines)
+class LogWriteError(GflowError, OSError):
+    """The streamed log could not be written (a full disk, a folder gone) while the run went on."""
 
 
 @dataclass
@@ -133,6 +81,7 @@ class RealtimeResult:
     out: str | None = None
     links: dict = field(default_factory=dict)           # device name -> LinkStats of its session (LINX)
     driven: bool = False                                # whether any device was opened (and so maybe driven)
+    logged: bool = False                                # whether `out` was written (a run without a tick writes none)
 
     def summary(self) -> str:
         parts = []
@@ -144,47 +93,78 @@ class RealtimeResult:
 
 
 class _CsvLog:
-    """The run's CSV, one row a tick, written and flushed as the run goes."""
+    """The run's CSV, one row a tick, written and flushed as the run goes.
+
+    The file is created with the first row, so a run that logs nothing (a failed open, a
+    Ctrl-C before the first tick) leaves no empty file behind and an earlier file of that
+    name as it was; that it can be written is checked at once, without touching it."""
 
     def __init__(self, path: str, names: list[str], units: dict | None = None):
         self.path = path
         self.names = names
         self.units = dict(units or {})
-        self._f = open(path, "w", newline="")
-        self._w = csv.writer(self._f)
-        self._head = False
+        self.rows = 0
+        self._f = None
+        self._w = None
+        existed = os.path.exists(path)
+        with open(path, "a", newline=""):    # OSError now, not at the first tick
+            pass
+        if not existed:
+            os.remove(path)
 
     def _header(self, row) -> None:
-        from .results import _with_unit  # the same 'name [unit]' headers as Result.write_csv
+        from gflow.results import _with_unit  # the same 'name [unit]' headers as Result.write_csv
         heads = []
         for name, v in zip(self.names, row):
             n = int(np.size(v))
             heads += [name] if np.ndim(v) == 0 else [f"{name}[{j}]" for j in range(n)]
         units = {**self.units, "t_actual": "s", "lateness": "s"}
         self._w.writerow(["t"] + [_with_unit(h, units) for h in heads + ["t_actual", "lateness"]])
-        self._head = True
+
+    def _failed(self, e: OSError) -> LogWriteError:
+        return LogWriteError(f"cannot write the log '{self.path}': {e.strerror or e} (it holds the first "
+                             f"{self.rows} rows)")
 
     def write(self, t: float, row, t_actual: float) -> None:
-        if not self._head:
-            self._header(row)
         values = [t]
         for v in row:
             values.extend(np.ravel(np.asarray(v, dtype=float)).tolist())
         values += [t_actual, t_actual - t]
-        self._w.writerow([repr(float(v)) for v in values])
+        try:
+            if self._f is None:
+                self._f = open(self.path, "w", newline="")
+                self._w = csv.writer(self._f)
+                self._header(row)
+            self._w.writerow([repr(float(v)) for v in values])
+        except OSError as e:
+            raise self._failed(e) from None
+        self.rows += 1
 
     def flush(self) -> None:
-        self._f.flush()
+        if self._f is not None:
+            try:
+                self._f.flush()
+            except OSError as e:
+                raise self._failed(e) from None
 
-    def close(self) -> None:
-        if not self._f.closed:
-            self._f.flush()
-            self._f.close()
+    def close(self) -> LogWriteError | None:
+        """Close the file; the error if its last rows could not be written."""
+        if self._f is not None and not self._f.closed:
+            try:
+                self._f.close()
+            except OSError as e:
+                return self._failed(e)
+        return None
+
+
+class _Interrupted(BaseException):
+    """A second Ctrl-C or SIGTERM: the run stops where it is, ended as the first signal asked."""
 
 
 class _Signals:
-    """Ctrl-C and SIGTERM as requests to stop at the next tick; a second one interrupts at once
-    (except while the outputs are being set to 0)."""
+    """Ctrl-C and SIGTERM as requests to stop before the next tick's I/O; a second one interrupts
+    at once (except while the outputs are being set to 0). The first decides how the run ended:
+    interrupted (130) or terminated (143), however many follow."""
 
     def __init__(self):
         self.request: str | None = None
@@ -203,7 +183,7 @@ class _Signals:
         if self.request is None:
             self.request = "terminated" if signum == signal.SIGTERM else "interrupted"
         if self.count >= 2 and not self.protect:
-            raise KeyboardInterrupt
+            raise _Interrupted
 
     def __exit__(self, *exc):
         for sig, handler in self._previous.items():
@@ -252,8 +232,11 @@ def _wait_until(deadline: float) -> None:
         pass
 
 
-def _tick_period(checked, plan, settings) -> float:
-    hw = [a.info.timing[0] for a in checked.atoms if getattr(a.info.block, "hardware", False)]
+def tick_period(checked, plan, settings) -> float:
+    """The tick: the fastest hardware sample time under target hardware, else the fastest rate
+    (or the logging step of a diagram without one)."""
+    hw = [a.info.timing[0] for a in checked.atoms
+          if a.info.block.hardware and a.info.block.hardware_io(a.info.params) is not None]
     if checked.target == "hardware" and hw:
         return min(hw)
     if plan.rates:
@@ -266,14 +249,15 @@ class RealtimeRun:
 
     def __init__(self, system, settings, period_s: float, devices=(), *, policy: str = "skip",
                  out: str | None = None, status: bool = False):
-        from .settings import replace_settings
+        from gflow.settings import replace_settings
         if policy not in POLICIES:
             raise ValueError(f"overrun policy must be one of {', '.join(POLICIES)}, got {policy!r}")
         self.system = system
         self.T = float(period_s)
         s = settings
         self.start = s.start
-        self.N = int(math.floor((s.stop - s.start) / self.T + 1e-9))
+        self.grid = SampleGrid(self.T)   # tick k at start + k T: the grid of the time since the start
+        self.N = self.grid.count(0.0, s.stop - s.start) - 1
         if self.N < 1:
             raise ValueError(f"the run from {s.start:g} s to {s.stop:g} s is shorter than one tick ({self.T:g} s)")
         self.settings = replace_settings(s, stop=self.start + self.N * self.T, output_step=self.T)
@@ -289,14 +273,16 @@ class RealtimeRun:
         return dict(getattr(self.system.plan.checked, "units", {}) or {})
 
     def _t(self, k: int) -> float:
-        return self.start + k * self.T
+        return self.start + self.grid.time(k)
 
     def _take_rows(self, tick_time: float | None, actual: float) -> None:
         """Give every row logged since the last call its actual time (NaN: a tick without I/O)."""
-        sim = self.sim
+        sim, grid = self.sim, self.grid
+        k = None if tick_time is None else grid.index(tick_time - self.start)
         for n in range(self._written, len(sim.times)):
             t = sim.times[n]
-            ta = actual if tick_time is not None and abs(t - tick_time) <= TIME_TOL * max(1.0, abs(t)) else math.nan
+            since = t - self.start
+            ta = actual if k is not None and grid.is_hit(since) and grid.index(since) == k else math.nan
             self.t_actual.append(ta)
             if self.log is not None:
                 self.log.write(t, sim.rows[n], ta)
@@ -305,10 +291,9 @@ class RealtimeRun:
             self.log.flush()
 
     def run(self) -> RealtimeResult:
-        from .simulate import Simulation
+        from gflow.simulate import Simulation
 
-        ended, message, error, interrupted = "done", "stop time reached", None, False
-        safety: list[str] = []
+        ended, message, error = "done", "stop time reached", None
         self.log = None
         self.k = 0
         self.wall_s = 0.0
@@ -322,28 +307,27 @@ class RealtimeRun:
             try:
                 self.log = _CsvLog(self.out, list(self.system.log_names), self._units())
             except OSError as e:
-                from .errors import UsageError
+                from gflow.errors import UsageError
                 raise UsageError(f"cannot write '{self.out}': {e.strerror or e}") from None
-        opened = []
+        self.opened = []
         self.phase = "opening"
         try:
             with signals, sim.numerics():
                 for d in self.devices:
+                    if signals.request:
+                        break           # asked to stop: open no more, run no tick
                     d.open()
-                    opened.append(d)
-                self.phase = "running"
-                gc.collect()
-                gc.disable()   # a collection in the loop is a pause of milliseconds
-                # another Python thread (a device's writer, a board simulated in this process)
-                # holds the interpreter for up to the switch interval (5 ms) when the loop wants it
-                sys.setswitchinterval(SWITCH_INTERVAL_S)
-                self._loop(sim, signals, status)
-                if signals.request:
-                    ended = signals.request
-                    message = f"{'interrupted' if ended == 'interrupted' else 'terminated'} at t = {self._t(self.k):.6g} s"
-        except KeyboardInterrupt:
-            ended, interrupted = "interrupted", True
-            message = f"interrupted at t = {self._t(self.k):.6g} s"
+                    self.opened.append(d)
+                if not signals.request:
+                    self.phase = "running"
+                    gc.collect()
+                    gc.disable()   # a collection in the loop is a pause of milliseconds
+                    # another Python thread (a device's writer, a board simulated in this process)
+                    # holds the interpreter for up to the switch interval (5 ms) when the loop wants it
+                    sys.setswitchinterval(SWITCH_INTERVAL_S)
+                    self._loop(sim, signals, status)
+        except (_Interrupted, KeyboardInterrupt):
+            signals.request = signals.request or "interrupted"
         except GflowError as e:
             ended, error = "failed", e
             if self.phase == "opening":
@@ -357,22 +341,37 @@ class RealtimeRun:
                 gc.enable()
             sys.setswitchinterval(switch_was)
             status.close()
-            signals.protect = True
-            with signals:  # a Ctrl-C now is noted, never allowed to cut the outputs' reset short
-                for d in self.devices:
-                    if d in opened or getattr(d, "client", None) is not None:
-                        problem = d.safe_stop()
-                        if problem:
-                            safety.append(problem)
-                for d in self.devices:
-                    d.close()
-            if self.log is not None:
-                self.log.close()
+            safety = self._leave_safe(signals)
         sim.stats.wall_s = self.wall_s
         if signals.request and ended == "done":
             ended = signals.request
-        interrupted = interrupted or ended in ("interrupted", "terminated")
-        result = sim.result(interrupted=interrupted, error=error)
+            where = ("while opening the devices, before the first tick" if self.phase == "opening"
+                     else f"at t = {sim.times[-1]:.6g} s" if sim.times else "before the first tick")
+            message = f"{ended} {where}"
+        if ended == "done" and self.log_error is not None:
+            ended, message = "failed", str(self.log_error)
+        interrupted = ended in ("interrupted", "terminated")
+        return self._finish(sim.result(interrupted=interrupted, error=error), ended, message, safety,
+                            bool(self.opened))
+
+    def _leave_safe(self, signals: _Signals) -> list[str]:
+        """Every opened device's outputs to their safe values, every device closed, the log closed;
+        the problems setting outputs safe. A signal now is noted, never allowed to cut this short."""
+        safety: list[str] = []
+        signals.protect = True
+        with signals:
+            for d in self.devices:
+                if d in self.opened or getattr(d, "client", None) is not None:
+                    problem = d.safe_stop()
+                    if problem:
+                        safety.append(problem)
+            for d in self.devices:
+                d.close()
+        self.log_error = self.log.close() if self.log is not None else None
+        return safety
+
+    def _finish(self, result: Result, ended: str, message: str, safety: list, driven: bool) -> RealtimeResult:
+        """The RealtimeResult: the log with each row's actual time, the exit status, the devices' summaries."""
         n = len(result.t)
         ta = np.asarray(self.t_actual[:n], dtype=float)
         result.extra = {"t_actual": ta, "lateness": ta - result.t}
@@ -384,7 +383,8 @@ class RealtimeRun:
             status_code = EXIT_FAILED  # a run that could not leave its outputs safe did not succeed
         links = {d.name: d.link_stats for d in self.devices if getattr(d, "link_stats", None) is not None}
         return RealtimeResult(result, self.ticks, self.policy, ended, message, status_code,
-                              [d.summary() for d in self.devices], safety, self.out, links, driven=bool(opened))
+                              [d.summary() for d in self.devices], safety, self.out, links, driven=driven,
+                              logged=self.log is not None and self.log.rows > 0)
 
     def _loop(self, sim, signals: _Signals, status: _Status) -> None:
         perf = time.perf_counter
@@ -397,6 +397,8 @@ class RealtimeRun:
         status.next_at = wall0 + status.every
         k = 0
         while True:
+            if signals.request:     # asked to stop: no I/O of another tick
+                return
             self.k = k
             t_k = self._t(k)
             deadline = wall0 + k * T
@@ -422,6 +424,8 @@ class RealtimeRun:
                 ready = perf()
                 continue
             _wait_until(deadline)
+            if signals.request:     # came while waiting for this tick: it sends nothing
+                return
             began = perf()
             if k > 0 and began >= deadline + T:   # woken a whole period late (the machine was busy): missed too
                 ready = began
@@ -449,115 +453,48 @@ class RealtimeRun:
 
 
 def prepare_run(path: str, *, target: str = "hardware", devices: dict | None = None, settings: dict | None = None,
-                set: dict | None = None, sink: DiagnosticSink | None = None):
-    """Load, check (hardware checks included), bind and compile; returns (checked, plan, system, binding)."""
-    from . import api
-    from .compile import compile_plan
-    from .hardware.io import Binding, bind
-    from .hardware_check import check_hardware
+                set: dict | None = None, sink: DiagnosticSink | None = None, baud: int | None = None):
+    """Load, check (hardware checks included), bind and compile; returns (checked, plan, system, binding,
+    sink), the sink holding the warnings. DiagramError lists the mistakes (nothing is opened then).
+    baud overrides the LINX devices' baud (UsageError when the board cannot take it)."""
+    from gflow import api
+    from gflow.compile import compile_plan
+    from gflow.hardware.binding import Binding, bind
+    from gflow.hardware_check import check_hardware
 
-    own = sink is None
+    if baud is not None:
+        from gflow.hardware.device_config import check_baud_override
+        check_baud_override(baud)
     sink = sink or DiagnosticSink()
     diagram, checked, plan = api.check(path, target=target, settings=settings, set=set, sink=sink)
     if target == "hardware":
         check_hardware(checked, sink, device_overrides=devices or {}, diagram=diagram)
     if checked is not None and target == "hardware":
-        T = _tick_period(checked, plan, checked.settings)
+        T = tick_period(checked, plan, checked.settings)
         start = checked.settings.start
-        if abs(start / T - round(start / T)) > 1e-9:
-            from .errors import Pos
+        if not SampleGrid(T).is_hit(abs(start)):
+            from gflow.errors import Pos
             sink.error(diagram.section_pos.get("simulation", Pos(path)), "E445",
                        f"the run starts at {start:g} s, not on a tick of {T:g} s",
                        why="the hardware blocks' sample hits are the ticks, at multiples of their sample_time",
                        fix="start at a multiple of the hardware sample_time (e.g. 0)")
     sink.raise_if_errors()
-    binding = bind(checked, plan, devices or {}) if target == "hardware" else Binding()
-    system = compile_plan(plan, params=binding.params)
-    return checked, plan, system, binding, sink
+    binding = bind(checked, plan, devices or {}, baud) if target == "hardware" else Binding()
+    return checked, plan, compile_plan(plan), binding, sink
 
 
 def run(path: str, *, target: str = "hardware", devices: dict | None = None, settings: dict | None = None,
-        set: dict | None = None, overrun: str = "skip", out: str | None = None, status: bool = False) -> RealtimeResult:
+        set: dict | None = None, overrun: str = "skip", out: str | None = None, status: bool = False,
+        baud: int | None = None) -> RealtimeResult:
     """Run a diagram in real time: against its devices (target hardware) or as a paced simulation.
 
-    devices maps a device name to a port URL (--device); settings as the `simulation:` section.
+    devices maps a device name to a port URL (--device); settings as the `simulation:` section;
+    baud overrides the LINX devices' baud (--baud).
     Raises DiagramError for mistakes in the diagram (nothing is opened then); a failure while
     running ends in a RealtimeResult whose ended is 'failed', with the outputs set to 0.
     """
-    checked, plan, system, binding, _ = prepare_run(path, target=target, devices=devices, settings=settings, set=set)
-    T = _tick_period(checked, plan, checked.settings)
+    checked, plan, system, binding, _ = prepare_run(path, target=target, devices=devices, settings=settings, set=set,
+                                                    baud=baud)
+    T = tick_period(checked, plan, checked.settings)
     runner = RealtimeRun(system, checked.settings, T, binding.devices, policy=overrun, out=out, status=status)
     return runner.run()
-
-
-def run_realtime(args, sets: dict, devices: dict) -> int:
-    """`gflow run --target hardware` / `--realtime`: run, report, and return the exit status."""
-    from .commands.common import settings_from
-    from .errors import UsageError, did_you_mean
-
-    target = args.target
-    policy = getattr(args, "overrun", "skip") or "skip"
-    out = args.out
-    stream_to = out if out and out.lower().endswith(".csv") else (out + ".part.csv" if out else None)
-    checked, plan, system, binding, sink = prepare_run(args.diagram, target=target, devices=devices,
-                                                       settings=settings_from(args), set=sets)
-    if sink.items and not args.quiet:
-        print(format_diagnostics(sink.items), file=sys.stderr)
-    for sig in list(args.metrics) + ([args.reference] if getattr(args, "reference", None) else []):
-        if sig not in checked.log:
-            raise UsageError(f"gflow run: '{sig}' is not logged; "
-                             + (did_you_mean(sig, checked.log) or "logged: " + ", ".join(checked.log)))
-    T = _tick_period(checked, plan, checked.settings)
-    if target == "hardware" and not binding.devices and not args.quiet:
-        print(f"{args.diagram}: no hardware block: the run is paced by the wall clock but talks to no board",
-              file=sys.stderr)
-    if not args.quiet:
-        names = ", ".join(d.describe() for d in binding.devices) or "no device"
-        print(f"{args.diagram}: real time, tick {T * 1e3:g} ms, {names}; Ctrl-C stops", file=sys.stderr)
-    try:
-        runner = RealtimeRun(system, checked.settings, T, binding.devices, policy=policy, out=stream_to,
-                             status=not args.quiet)
-    except ValueError as e:
-        raise UsageError(f"gflow run: {e}") from None
-    rt = runner.run()
-    return report_realtime(args, rt, stream_to)
-
-
-def report_realtime(args, rt: RealtimeResult, streamed: str | None) -> int:
-    result = rt.result
-    out = args.out
-    if out and streamed != out:
-        try:
-            result.write(out)
-            if streamed and os.path.exists(streamed):
-                os.remove(streamed)
-        except OSError as e:
-            print(f"gflow run: cannot write '{out}': {e.strerror or e}", file=sys.stderr)
-    if not args.quiet:
-        print(rt.summary())
-        print(f"logged {len(result.names)} signals at {len(result.t)} ticks"
-              + (f" -> {out}" if out else " (use --out FILE.csv to keep them)"))
-    for problem in rt.safety:
-        print(f"warning: {problem}", file=sys.stderr)
-    if rt.ended == "done":
-        for sig in args.metrics:
-            from .metrics import format_metrics, step_metrics
-            ref = result[args.reference] if getattr(args, "reference", None) else None
-            kw = {"band": args.band} if getattr(args, "band", None) is not None else {}
-            print(format_metrics(sig, step_metrics(result.t, result[sig], reference=ref, **kw)))
-    if args.plot and len(result.t) > 1:
-        from .plotting import plot_runs
-        plot_runs([result], None, args.plot)
-        if not args.quiet:
-            print(f"plot -> {args.plot}")
-    zeroed = ("no device was opened, no output driven" if not rt.driven and rt.ended == "failed" else
-              "every output set to 0" if not rt.safety else "NOT every output could be set to 0")
-    if rt.ended == "failed":
-        print(f"{args.diagram}: {rt.message}", file=sys.stderr)
-        print(f"the run failed; {zeroed}" + (f"; what was logged until then is in {out}" if out else ""),
-              file=sys.stderr)
-    elif rt.ended in ("interrupted", "terminated"):
-        print(f"{rt.message}; {zeroed}" + (f"; what was logged is in {out}" if out else ""), file=sys.stderr)
-    elif not args.quiet:
-        print(f"done: {rt.message}; {zeroed}")
-    return rt.exit_status
