@@ -1,6 +1,9 @@
 """Diagnostics (file:line:col, what / why / fix) and gflow's exception tree.
 
 Codes are stable: E1xx loading and parameters, E2xx graph, E3xx numerics, E4xx hardware.
+Among E1xx, E14x are the limits on what is read (E140 encoding, E142 nesting, E143 values with
+aliases expanded) and E15x the limits on a run (E150 steps, E151 logged values, E152 states);
+docs/format.md lists them all.
 """
 
 from __future__ import annotations

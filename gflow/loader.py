@@ -1,23 +1,28 @@
 """YAML -> Diagram model, keeping the source position of every key and value; includes subsystems.
 
-Safe loading only: the file is composed into YAML nodes by PyYAML's SafeLoader and each
-scalar constructed by it; nothing in a diagram is ever evaluated as code. Structural
-mistakes (E1xx) are collected in a DiagnosticSink; semantic checks live in check.py.
+Safe loading only: the file is composed into YAML nodes (gflow.yamlnodes: libyaml's parser
+where present, within the limits of docs/format.md) and each scalar constructed by PyYAML's
+SafeConstructor; nothing in a diagram is ever evaluated as code. Structural mistakes (E1xx)
+are collected in a DiagnosticSink; semantic checks live in check.py.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import reprlib
 from dataclasses import dataclass
 
 import yaml
 
 from .errors import NOWHERE, DiagnosticSink, Pos, closest, did_you_mean
 from .model import BlockSpec, Diagram, PortRef, Value, Wire
+from .sourcefile import SourceFileError, check_printable, decode_utf8, quote, read_bytes
+from .yamlnodes import DiagramLoader, LimitError, compose  # noqa: F401 - DiagramLoader: --set reads values as files do
 
 FORMAT_VERSION = 1
-TOP_KEYS = ("gflow", "name", "description", "doc", "simulation", "blocks", "wires", "log", "units", "devices")
+TOP_KEYS = ("gflow", "name", "description", "doc", "simulation", "blocks", "wires", "log", "units", "devices",
+            "panel")
 NAME_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 ARROW_RE = re.compile(r"\s*->\s*")
 ARROW_TYPO_RE = re.compile(r"\s*(=>|-+>+|=+>+|\u2192|>)\s*")  # =>, -->, ->>, an arrow sign, >
@@ -26,21 +31,6 @@ REF_RE = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(\.([A-Za-z_][A-Za-z0-9_]*))?")
 LOG_REF_RE = re.compile(r"([A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*)(\.([A-Za-z_][A-Za-z0-9_]*))?")
 MERGE_TAG = "tag:yaml.org,2002:merge"
 SAFE_TAGS = frozenset(yaml.SafeLoader.yaml_constructors) - {None} | {MERGE_TAG}
-BOOL_TAG = "tag:yaml.org,2002:bool"
-
-
-class DiagramLoader(yaml.SafeLoader):
-    """PyYAML's SafeLoader with YAML 1.2's booleans: only true and false.
-
-    YAML 1.1 also reads on, off, yes, no, y and n as booleans, so a block named `on` or `off`
-    (a heater's two levels) would silently become True and False; here they stay names.
-    """
-
-
-DiagramLoader.yaml_implicit_resolvers = {
-    first: [(tag, rx) for tag, rx in resolvers if tag != BOOL_TAG]
-    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()}
-DiagramLoader.add_implicit_resolver(BOOL_TAG, re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF"))
 
 
 class _Invalid:
@@ -73,14 +63,18 @@ class _Reader:
     """Turns composed YAML nodes into plain values, remembering positions."""
 
     def __init__(self, text: str, path: str, sink: DiagnosticSink):
-        self.path = path
-        self.sink = sink
-        self.loader = DiagramLoader(text)
+        self.text, self.path, self.sink = text, path, sink
+        self.loader = None
+        self.bulk: dict[int, list] = {}  # ids of long number lists read in bulk -> their values
         self.invalid: set[int] = set()  # ids of nodes already reported as unreadable
+        self._holds_invalid: dict[int, bool] = {}
 
     def root(self):
         try:
-            node = self.loader.get_single_node()
+            node, self.bulk, self.loader = compose(self.text)
+        except LimitError as e:
+            self.sink.error(Pos(self.path, e.mark.line + 1, e.mark.column + 1), e.code, e.what, why=e.why, fix=e.fix)
+            return None
         except yaml.MarkedYAMLError as e:
             mark = e.problem_mark or e.context_mark
             pos = Pos(self.path, mark.line + 1, mark.column + 1) if mark else Pos(self.path)
@@ -94,7 +88,8 @@ class _Reader:
                             fix="check indentation (spaces, not tabs), colons after keys and matching brackets/quotes")
             return None
         except yaml.YAMLError as e:
-            self.sink.error(Pos(self.path), "E100", f"YAML error: {e}", fix="save the file as UTF-8 text in YAML")
+            self.sink.error(Pos(self.path), "E100", f"YAML error: {quote(str(e))}",
+                            fix="save the file as UTF-8 text in YAML")
             return None
         if node is not None:
             self._refuse_unsafe_tags(node, set())
@@ -134,19 +129,28 @@ class _Reader:
         except yaml.MarkedYAMLError as e:
             self.sink.error(pos_of(node, self.path), "E100", f"cannot read this value: {e.problem or e.context}",
                             fix="write a plain number, text or list")
-            self.invalid.add(id(node))
+            self._mark_invalid(node)
             return INVALID
         except (yaml.YAMLError, ValueError, TypeError) as e:  # e.g. a timestamp out of range
-            self.sink.error(pos_of(node, self.path), "E100", f"cannot read this value: {e}",
+            self.sink.error(pos_of(node, self.path), "E100", f"cannot read this value: {quote(str(e))}",
                             fix="write a plain number, text or list")
-            self.invalid.add(id(node))
+            self._mark_invalid(node)
             return INVALID
 
+    def _mark_invalid(self, node) -> None:
+        self.invalid.add(id(node))
+        self._holds_invalid.clear()
+
     def _contains_invalid(self, node) -> bool:
+        """Whether an invalid node is inside node; each node answered once (aliases share nodes)."""
         if not self.invalid or isinstance(node, yaml.ScalarNode):
             return False
-        kids = [c for kv in node.value for c in kv] if isinstance(node, yaml.MappingNode) else node.value
-        return any(id(c) in self.invalid or self._contains_invalid(c) for c in kids)
+        known = self._holds_invalid.get(id(node))
+        if known is None:
+            kids = [c for kv in node.value for c in kv] if isinstance(node, yaml.MappingNode) else node.value
+            known = any(id(c) in self.invalid or self._contains_invalid(c) for c in kids)
+            self._holds_invalid[id(node)] = known
+        return known
 
     def mapping(self, node, what: str) -> list[tuple[str, object, object]] | None:
         """[(key, key_node, value_node)] of a mapping node, reporting duplicates and non-text keys."""
@@ -192,12 +196,27 @@ class _Reader:
         return out
 
 
+def _text(r: _Reader, node, what: str, structure: bool = False) -> str:
+    """The text of a name, description or doc; a doc may be a list or mapping too (shown shortened),
+    a name or description not ('' after reporting it)."""
+    v = r.value(node)
+    if v is INVALID:
+        return ""
+    if isinstance(v, (list, dict)) and structure:
+        return reprlib.repr(v)  # bounded, whatever its aliases repeat
+    if isinstance(v, (list, dict)):
+        r.sink.error(pos_of(node, r.path), "E101", f"{what} must be text", why=f"found {_node_kind(node)}",
+                     fix="write it on one line, or quote it")
+        return ""
+    return "" if v is None else str(v)
+
+
 def _node_kind(node) -> str:
     if isinstance(node, yaml.MappingNode):
         return "a mapping"
     if isinstance(node, yaml.SequenceNode):
         return "a list"
-    return f"the value '{node.value}'" if node.value != "" else "nothing"
+    return f"the value '{quote(node.value)}'" if node.value != "" else "nothing"
 
 
 def load_diagram(path: str, sink: DiagnosticSink | None = None, *, _stack: tuple[str, ...] = ()) -> Diagram:
@@ -205,15 +224,7 @@ def load_diagram(path: str, sink: DiagnosticSink | None = None, *, _stack: tuple
     own = sink is None
     sink = sink or DiagnosticSink()
     diagram = Diagram(path=path)
-    try:
-        with open(path, encoding="utf-8") as f:
-            text = f.read()
-    except FileNotFoundError:
-        sink.error(Pos(path), "E109", f"no such diagram file '{path}'", fix="check the path")
-        text = None
-    except OSError as e:
-        sink.error(Pos(path), "E109", f"cannot read '{path}': {e.strerror}", fix="check the file's permissions")
-        text = None
+    text = _read_source(path, sink, Pos(path))
     if text is not None:
         _parse(text, path, diagram, sink, _stack + (os.path.realpath(path),))
     if own:
@@ -221,11 +232,29 @@ def load_diagram(path: str, sink: DiagnosticSink | None = None, *, _stack: tuple
     return diagram
 
 
+def _read_source(path: str, sink: DiagnosticSink, where: Pos) -> str | None:
+    """The text of a diagram file, or None after reporting why it cannot be read: at where (the
+    file, or the `diagram:` line that includes it), or at the byte that is not UTF-8."""
+    try:
+        return decode_utf8(read_bytes(path, what="diagram file"))
+    except FileNotFoundError:
+        sink.error(where, "E109", f"no such diagram file '{path}'", fix="check the path")
+    except SourceFileError as e:
+        at = Pos(path, e.line, e.col) if e.line else where
+        sink.error(at, "E140" if e.line else "E109", e.what, why=e.why, fix=e.fix)
+    return None
+
+
 def load_diagram_text(text: str, path: str = "<diagram>", sink: DiagnosticSink | None = None) -> Diagram:
     own = sink is None
     sink = sink or DiagnosticSink()
     diagram = Diagram(path=path)
-    _parse(text, path, diagram, sink, (os.path.realpath(path),))
+    try:
+        check_printable(text)
+    except SourceFileError as e:
+        sink.error(Pos(path, e.line, e.col), "E140", e.what, why=e.why, fix=e.fix)
+    else:
+        _parse(text, path, diagram, sink, (os.path.realpath(path),))
     if own:
         sink.raise_if_errors()
     return diagram
@@ -258,17 +287,18 @@ def _parse(text: str, path: str, d: Diagram, sink: DiagnosticSink, stack: tuple[
     else:
         vnode = keys["gflow"][1]
         v = r.value(vnode)
-        if v is not INVALID and v != FORMAT_VERSION:
-            sink.error(pos_of(vnode, path), "E101", f"unsupported format version {v!r}",
+        if v is not INVALID and (type(v) is not int or v != FORMAT_VERSION):  # true == 1.0 == 1 in Python
+            shown = str(v).lower() if isinstance(v, bool) else repr(v)
+            sink.error(pos_of(vnode, path), "E101", f"unsupported format version {shown}",
                        why=f"this gflow reads format version {FORMAT_VERSION}",
                        fix=f"write 'gflow: {FORMAT_VERSION}'")
     for key in ("name", "description", "doc"):
         if key in keys:
-            v = r.value(keys[key][1])
+            v = _text(r, keys[key][1], f"'{key}'", structure=key == "doc")
             if key == "name":
-                d.name = str(v)
+                d.name = v
             elif key == "description":
-                d.description = str(v)
+                d.description = v
     if not d.name:
         d.name = os.path.splitext(os.path.basename(path))[0]
     if "simulation" in keys:
@@ -291,6 +321,8 @@ def _parse(text: str, path: str, d: Diagram, sink: DiagnosticSink, stack: tuple[
                            fix=f"write '{k}: mm' (units are labels for plots and CSV headers)")
                 continue
             d.units[k] = Value(v, pos_of(kn, path))
+    if "panel" in keys:  # the live panel's section: its YAML node, checked by gflow.panel.spec
+        d.panel = keys["panel"][1]
     if "devices" in keys:
         devs = r.mapping(keys["devices"][1], "'devices'")
         for name, kn, vn in devs or ():
@@ -317,7 +349,7 @@ def _parse_block(r: _Reader, name: str, kn, vn, sink: DiagnosticSink, stack, *, 
                 return spec  # reported; the checker skips a block without a type
             spec.type = v
         elif k == "doc":
-            spec.doc = str(r.value(fvn))
+            spec.doc = _text(r, fvn, f"the doc of block '{name}'", structure=True)
         elif k == "hardware":
             hw = _parse_block(r, name, fkn, fvn, sink, stack, what=f"the hardware entry of block '{name}'")
             spec.hardware = hw
@@ -362,7 +394,10 @@ def _resolve_subsystem(spec: BlockSpec, sink: DiagnosticSink, stack, path: str) 
                    why=f"looked for {target} (paths are relative to {path})",
                    fix=near or "check the file name")
         return
-    spec.subsystem = load_diagram(target, sink, _stack=stack)
+    text = _read_source(target, sink, ref.pos)
+    if text is not None:  # unreadable: reported, and its ports are not checked against nothing
+        spec.subsystem = Diagram(path=target)
+        _parse(text, target, spec.subsystem, sink, stack + (real,))
 
 
 def _parse_blocks(r: _Reader, node, d: Diagram, sink: DiagnosticSink, stack) -> None:
@@ -394,8 +429,9 @@ def _parse_ref(text: str, pos: Pos, sink: DiagnosticSink, what: str, pattern=REF
 
 def _parse_wires(r: _Reader, node, d: Diagram, sink: DiagnosticSink) -> None:
     path = r.path
-    if not isinstance(node, yaml.SequenceNode):
-        sink.error(pos_of(node, path), "E101", "'wires' must be a list",
+    if not isinstance(node, yaml.SequenceNode) or id(node) in r.bulk:  # a long list of numbers, read in bulk
+        sink.error(pos_of(node, path), "E101", "'wires' must be a list of wires",
+                   why=f"found a list of {len(r.bulk[id(node)])} numbers" if id(node) in r.bulk else "",
                    fix="write each wire as a list item: '  - ref.y -> err.u1'")
         return
     for item in node.value:
@@ -451,7 +487,7 @@ def _parse_log(r: _Reader, node, sink: DiagnosticSink) -> list[PortRef] | None:
         if isinstance(v, str) and v.strip() == "all":
             return None
         node_items = [node]
-    elif isinstance(node, yaml.SequenceNode):
+    elif isinstance(node, yaml.SequenceNode) and id(node) not in r.bulk:
         node_items = node.value
     else:
         sink.error(pos_of(node, path), "E101", "'log' must be a list of signals", fix="write 'log: [ref.y, beam.y]'")
@@ -462,7 +498,7 @@ def _parse_log(r: _Reader, node, sink: DiagnosticSink) -> list[PortRef] | None:
         if v is INVALID:
             continue
         if not isinstance(v, str):
-            sink.error(pos_of(item, path), "E114", f"cannot read the logged signal {v!r}",
+            sink.error(pos_of(item, path), "E114", f"cannot read the logged signal {quote(repr(v))}",
                        fix="name it as 'block.port'")
             continue
         base_col = pos_of(item, path).col + (1 if getattr(item, "style", None) in ("'", '"') else 0)

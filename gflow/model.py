@@ -61,3 +61,4 @@ class Diagram:
     device_pos: dict[str, Pos] = field(default_factory=dict)
     pos: Pos = NOWHERE
     section_pos: dict[str, Pos] = field(default_factory=dict)
+    panel: object = None  # the 'panel:' section's YAML node (gflow.panel.spec reads it)

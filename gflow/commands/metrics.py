@@ -43,8 +43,13 @@ def load_run(path: str):
     """Read a CSV/NPZ run; returns (Result, units from `name [unit]` CSV headers)."""
     from ..plotting import split_unit_header
     from ..results import read_run
-    if not os.path.exists(path):
-        raise UsageError(f"error: no run file '{path}'\n  fix: write one with gflow run DIAGRAM --out {path}")
+    from ..sourcefile import MAX_RUN_BYTES, SourceFileError, check_regular
+    try:
+        check_regular(path, MAX_RUN_BYTES, "run file")
+    except FileNotFoundError:
+        raise UsageError(f"error: no run file '{path}'\n  fix: write one with gflow run DIAGRAM --out {path}") from None
+    except SourceFileError as e:
+        raise UsageError(f"error: {e.what}" + (f"\n  why: {e.why}" if e.why else "") + f"\n  fix: {e.fix}") from None
     try:
         result = read_run(path)
     except (ValueError, OSError, StopIteration, KeyError) as e:
