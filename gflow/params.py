@@ -14,6 +14,9 @@ from typing import Any
 import numpy as np
 
 
+MAX_PORTS = 1000  # most inputs of a block whose count is a parameter (logic, min_max): docs/format.md, Limits
+
+
 class ParamTypeError(ValueError):
     """A value is not of the declared kind; the message says what was expected."""
 
@@ -24,14 +27,31 @@ def _is_number_text(v: Any) -> bool:
         re.IGNORECASE) is not None
 
 
-def to_float(v: Any) -> float:
+def to_float(v: Any, *, finite: bool = False) -> float:
+    """v as a float: a number or number text; finite=True refuses nan, inf and what overflows to inf."""
     if isinstance(v, bool):
         raise ParamTypeError(f"expected a number, got the boolean {str(v).lower()}")
-    if isinstance(v, (int, float, np.integer, np.floating)):
-        return float(v)
-    if _is_number_text(v):
-        return float(v)
+    if isinstance(v, (int, float, np.integer, np.floating)) or _is_number_text(v):
+        try:
+            f = float(v)
+        except OverflowError:  # an int of more than 308 digits
+            raise ParamTypeError(f"the number {_short(v)} is too large (floats reach 1.8e308)") from None
+        if finite and not math.isfinite(f):
+            raise ParamTypeError(f"expected a finite number, got {_short(v)}" + (
+                " (it is larger than floats reach, 1.8e308)" if _is_number_text(v) and not _named_special(v)
+                else ""))
+        return f
     raise ParamTypeError(f"expected a number, got {_describe(v)}")
+
+
+def _named_special(v: str) -> bool:
+    return v.strip().lstrip("+-").lower() in ("inf", "infinity", "nan")
+
+
+def _short(v: Any) -> str:
+    text = v.strip() if isinstance(v, str) else str(v)
+    what = "digits" if text.lstrip("+-").isdigit() else "characters"
+    return text if len(text) <= 24 else f"{text[:12]}...{text[-6:]} ({len(text)} {what})"
 
 
 def _describe(v: Any) -> str:
@@ -69,10 +89,18 @@ class ParamType:
 
 
 class FloatType(ParamType):
+    """A real number, finite unless declared with finite=False (a limit: -inf and inf mean none)."""
+
     name = "float"
 
+    def __init__(self, finite: bool = True):
+        self.finite = finite
+
     def convert(self, v):
-        return to_float(v)
+        f = to_float(v, finite=self.finite)
+        if f != f:
+            raise ParamTypeError("expected a number or -inf/inf, got nan")
+        return f
 
 
 class IntType(ParamType):
@@ -116,23 +144,37 @@ class PathType(StrType):
 
 
 class VectorType(ParamType):
-    """A list of numbers; a single number is a list of one."""
+    """A list of finite numbers; a single number is a list of one."""
 
     name = "list of float"
 
     def convert(self, v):
         if isinstance(v, (list, tuple)):
+            fast = _plain_numbers(v)
+            if fast is not None:
+                return fast
             out = []
             for i, item in enumerate(v):
                 try:
-                    out.append(to_float(item))
+                    out.append(to_float(item, finite=True))
                 except ParamTypeError as e:
                     raise ParamTypeError(f"item {i}: {e}") from None
             return np.array(out, dtype=float)
-        return np.array([to_float(v)], dtype=float)
+        return np.array([to_float(v, finite=True)], dtype=float)
 
     def show(self, v):
         return "[" + ", ".join(f"{x:g}" for x in np.ravel(v)) + "]"
+
+
+def _plain_numbers(v) -> np.ndarray | None:
+    """v as an array when it holds only finite Python ints and floats (a long list: at C speed), else None."""
+    if not all(type(x) is float or type(x) is int for x in v):  # not bool, not text
+        return None
+    try:
+        arr = np.array(v, dtype=float)
+    except OverflowError:
+        return None
+    return arr if np.isfinite(arr).all() else None
 
 
 class ComplexVectorType(ParamType):
@@ -145,12 +187,16 @@ class ComplexVectorType(ParamType):
         if isinstance(item, bool):
             raise ParamTypeError("expected a number, got a boolean")
         if isinstance(item, (int, float)):
-            return complex(item)
+            return complex(to_float(item, finite=True))
         if isinstance(item, str):
             try:
-                return complex(item.replace(" ", "").replace("i", "j"))
+                c = complex(item.replace(" ", "").replace("i", "j"))
             except ValueError:
                 pass
+            else:
+                if not (math.isfinite(c.real) and math.isfinite(c.imag)):
+                    raise ParamTypeError(f"expected a finite location, got {_short(item)}")
+                return c
         raise ParamTypeError(f"expected a number or a complex like '-4+77j', got {_describe(item)}")
 
     def convert(self, v):
@@ -176,7 +222,7 @@ class MatrixType(ParamType):
 
     def convert(self, v):
         if not isinstance(v, (list, tuple)):
-            return np.array([[to_float(v)]])
+            return np.array([[to_float(v, finite=True)]])
         if len(v) == 0:
             return np.zeros((0, 0))
         if all(not isinstance(r, (list, tuple)) for r in v):
@@ -215,6 +261,7 @@ class Optional(ParamType):
 
 
 FLOAT = FloatType()
+LIMIT = FloatType(finite=False)  # a bound: -inf and inf are allowed (no bound), nan is not
 INT = IntType()
 BOOL = BoolType()
 STR = StrType()
@@ -222,6 +269,7 @@ VECTOR = VectorType()
 COMPLEX_VECTOR = ComplexVectorType()
 MATRIX = MatrixType()
 OPT_FLOAT = Optional(FLOAT)
+OPT_LIMIT = Optional(LIMIT)
 OPT_INT = Optional(INT)
 OPT_VECTOR = Optional(VECTOR)
 OPT_MATRIX = Optional(MATRIX)

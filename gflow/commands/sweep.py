@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .common import add_set_option, add_setting_options, parse_sets, settings_from
+from .common import add_force_option, add_set_option, add_setting_options, parse_sets, settings_from
 
 
 def register(sub) -> None:
@@ -37,6 +37,7 @@ def register(sub) -> None:
                                                          "written in the CSV's seed column)")
     add_set_option(p)
     add_setting_options(p)
+    add_force_option(p)
     m = p.add_argument_group("metrics")
     m.add_argument("--metrics", action="append", default=[], metavar="SIGNAL",
                    help="a logged signal whose step metrics (rise, settling, overshoot, undershoot, peak_time, "
@@ -89,7 +90,7 @@ def run(args) -> int:
                 overwrite=args.overwrite, workers=args.workers, dask=args.dask, cluster=args.cluster,
                 batch=args.batch, batch_size=args.batch_size or DEFAULT_BATCH_SIZE,
                 keep_traces=args.keep_traces, trace_variants=_indices(args.trace_variants), traces=args.traces,
-                best=args.best, progress=not args.quiet)
+                best=args.best, progress=not args.quiet, force=args.force)
     if res.interrupted:
         print(f"interrupted: {len(res.rows)} of {res.total} variants are in {args.out}; continue with the same "
               "command and --resume" + (f" (seed {res.seed})" if res.seed is not None else ""), file=sys.stderr)

@@ -9,7 +9,9 @@ from typing import Iterable
 
 import numpy as np
 
+from ..budget import refuse_work
 from ..errors import UsageError
+from ..outputs import check_output
 from .metrics import metric_spec
 from .progress import Progress
 from .result import SweepResult
@@ -25,7 +27,7 @@ def sweep(path: str, *, grid=None, random=None, samples: int | None = None, seed
           resume: bool = False, overwrite: bool = False, workers: int | None = None, dask: bool = False,
           cluster: str | None = None, batch: bool = True, batch_size: int = DEFAULT_BATCH_SIZE,
           keep_traces: int = 0, trace_variants: Iterable[int] = (), traces: str | None = None,
-          best: str | None = None, progress: bool = False) -> SweepResult:
+          best: str | None = None, progress: bool = False, force: bool = False) -> SweepResult:
     """Run every variant of a diagram and return (and write to out, a CSV) one row per variant.
 
     grid: {key: 'start:stop:count' | 'a,b,c' | [values]} or ['key=spec', ...]; random: {key:
@@ -34,7 +36,8 @@ def sweep(path: str, *, grid=None, random=None, samples: int | None = None, seed
     reference: a logged signal or a number). workers: local processes; dask / cluster: a Dask
     LocalCluster / the scheduler at that address. keep_traces: the best n by `best`, plus
     trace_variants, re-run and saved with their full traces to traces (.npz). A Ctrl-C ends
-    the sweep with the rows finished so far (result.interrupted).
+    the sweep with the rows finished so far (result.interrupted). A variant's run past the
+    limits of gflow.budget is refused before any runs (DiagramError), unless force.
     """
     from .. import api
     from ..batch import group_keys, resolve_targets
@@ -44,6 +47,8 @@ def sweep(path: str, *, grid=None, random=None, samples: int | None = None, seed
     random_specs = as_specs(random, parse_random)
     if out is not None and not out.lower().endswith(".csv"):
         raise UsageError(f"error: --out '{out}': a sweep is written as CSV\n  fix: end the name in .csv")
+    if out is not None:
+        check_output(out, (".csv",), "--out", command="sweep")
     if batch_size < 1:
         raise UsageError(f"error: --batch-size must be >= 1, got {batch_size}")
     if workers is not None and workers < 1:
@@ -56,9 +61,12 @@ def sweep(path: str, *, grid=None, random=None, samples: int | None = None, seed
     traces = traces or (os.path.splitext(out)[0] + ".npz" if (keep_traces or trace_variants) else None)
     if traces is not None and not traces.lower().endswith(".npz"):
         raise UsageError(f"error: --traces '{traces}': traces are written as .npz\n  fix: end the name in .npz")
+    if traces is not None:
+        check_output(traces, (".npz",), "--traces", command="sweep")
 
     model_sets = dict(set or {})
     diagram, checked, plan = api.check(path, settings=settings or {}, set=model_sets)
+    refuse_work(plan, checked.settings, force=force)
     targets = resolve_targets(checked, [s.key for s in grid_specs] + [s.key for s in random_specs])
     params = [t.key for t in targets]
     mspec = metric_spec(checked, metrics, reference, band)
