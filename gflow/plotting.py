@@ -17,12 +17,14 @@ import re
 
 import numpy as np
 
+from .outputs import FIGURE_FORMATS
+
 FIG_WIDTH_IN = 8.0
 FIG_HEIGHT_ONE_AXES_IN = 4.5
 FIG_HEIGHT_PER_EXTRA_AXES_IN = 1.5  # 150 dpi: whole pixels
 DPI = 150
 SCALE_GROUP_FACTOR = 10.0
-FORMATS = (".png", ".svg", ".pdf")
+FORMATS = FIGURE_FORMATS
 MAX_NAMES_IN_YLABEL = 3
 LINESTYLES = ("-", "--", "-.", ":")
 SHARED_COLOR = "0.3"  # a signal identical in every overlaid run (the reference) is drawn once, in grey

@@ -235,7 +235,8 @@ def test_local_processes_give_the_same_rows(tmp_path):
 
 # --- command line ------------------------------------------------------------------------------
 
-def test_cli_sweep_progress_summary_and_quiet(grow, tmp_path, capsys):
+def test_cli_sweep_progress_summary_and_quiet(grow, tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("gflow.sweep.progress._is_terminal", lambda stream: True)  # the bar is for terminals
     out = str(tmp_path / "s.csv")
     args = ["sweep", grow, "--grid", "k.k=-1,-2,-4", "--metrics", "int.y", "--reference", "1", "--out", out]
     assert cli.main(args + ["--best", "iae"]) == 0

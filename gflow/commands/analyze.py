@@ -43,28 +43,33 @@ def register(sub) -> None:
 def run(args) -> int:
     from .. import api
     from ..errors import UsageError
+    from ..outputs import FIGURE_FORMATS, check_output, write_failed
 
     for opt in ("rlocus", "nyquist"):
         if getattr(args, opt) and not args.loop_at:
             raise UsageError(f"gflow analyze: --{opt} needs --loop-at SIGNAL (the loop to draw)")
+    for opt, dest in (("--rlocus", "rlocus"), ("--bode", "bode"), ("--step", "step_plot"), ("--nyquist", "nyquist")):
+        if getattr(args, dest):  # before the work: a typo in a name should not cost the analysis
+            check_output(getattr(args, dest), FIGURE_FORMATS, opt, command="analyze")
     model = api.load(args.diagram, settings=settings_from(args), set=parse_sets(args.sets))
-    from ..analysis import analyze, format_report, plot_bode, plot_nyquist, plot_rlocus, plot_step
+    from ..analysis import analyze, format_report
+    from ..analysis_plots import plot_bode, plot_nyquist, plot_rlocus, plot_step
     from ..linearize import linearize
 
     lin = linearize(model, args.input, args.output, loop_at=args.loop_at, at=args.at,
                     input_value=args.input_value)
     rep = analyze(lin)
     print(format_report(rep, args.diagram))
-    written = []
-    if args.rlocus:
-        written.append(("root locus", plot_rlocus(rep, args.rlocus)))
-    if args.bode:
-        written.append(("Bode plot", plot_bode(rep, args.bode)))
-    if args.step_plot:
-        written.append(("step response", plot_step(rep, args.step_plot, model.settings.stop - model.settings.start)))
-    if args.nyquist:
-        written.append(("Nyquist plot", plot_nyquist(rep, args.nyquist)))
-    for what, path in written:
-        print(f"{what} -> {path}")
+    span = model.settings.stop - model.settings.start
+    plots = (("root locus", args.rlocus, plot_rlocus), ("Bode plot", args.bode, plot_bode),
+             ("step response", args.step_plot, lambda r, p: plot_step(r, p, span)),
+             ("Nyquist plot", args.nyquist, plot_nyquist))
+    for what, path, plot in plots:
+        if path:
+            try:
+                print(f"{what} -> {plot(rep, path)}")
+            except OSError as e:
+                print(write_failed("analyze", path, e), file=sys.stderr)
+                return 1
     sys.stdout.flush()
     return 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 from .metrics import add_metric_options, check_signal, load_run, metrics_of
 
@@ -29,8 +30,11 @@ def run(args) -> int:
 
     from ..errors import UsageError
     from ..metrics import curve_difference, format_comparison
+    from ..outputs import FIGURE_FORMATS, check_output, write_failed
     from ..plotting import signal_values
 
+    if args.plot:
+        check_output(args.plot, FIGURE_FORMATS, "--plot", command="compare")
     names = [s.strip() for s in args.signal.split(",")]
     if len(names) > 2 or not all(names):
         raise UsageError(f"error: --signal '{args.signal}': give one signal, or two separated by a comma")
@@ -69,6 +73,9 @@ def run(args) -> int:
                       title=f"{shown}: {labels[0]} vs {labels[1]}")
         except ValueError as e:
             raise UsageError(f"error: {e}") from None
+        except OSError as e:
+            print(write_failed("compare", args.plot, e), file=sys.stderr)
+            return 1
         if not args.json:
             print(f"plot -> {args.plot}")
     return 0

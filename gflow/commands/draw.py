@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from .common import add_set_option, parse_sets
 
 
@@ -23,9 +25,15 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..draw import draw
+    from ..outputs import FIGURE_FORMATS, check_output, write_failed
 
-    lay = draw(args.diagram, args.out, expand=args.expand, set=parse_sets(args.sets), target=args.target,
-               dpi=args.dpi)
+    check_output(args.out, FIGURE_FORMATS, "-o", command="draw")
+    try:
+        lay = draw(args.diagram, args.out, expand=args.expand, set=parse_sets(args.sets), target=args.target,
+                   dpi=args.dpi)
+    except OSError as e:
+        print(write_failed("draw", args.out, e), file=sys.stderr)
+        return 1
     print(f"{args.diagram}: {len(lay.boxes)} blocks, {len(lay.routes)} wires"
           + (f" ({len(lay.feedback)} feedback)" if lay.feedback else "") + f" -> {args.out}")
     return 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 
 RUN_EXTENSIONS = (".csv", ".npz")
 
@@ -68,7 +69,8 @@ def parse_units(items: list[str]) -> dict[str, str]:
 
 def run(args) -> int:
     from ..errors import UsageError
-    from ..plotting import FORMATS, plot_runs
+    from ..outputs import FIGURE_FORMATS, check_output, write_failed
+    from ..plotting import plot_runs
     from .metrics import check_signal, load_run
 
     runs = [i for i in args.items if i.lower().endswith(RUN_EXTENSIONS) or os.path.isfile(i)]
@@ -76,6 +78,8 @@ def run(args) -> int:
     if not runs:
         raise UsageError("error: no run file given\n  fix: gflow plot run.csv [SIGNAL...] -o fig.png "
                          "(write run.csv with gflow run DIAGRAM --out run.csv)")
+    out = args.out or os.path.splitext(os.path.basename(runs[0]))[0] + ".png"
+    check_output(out, FIGURE_FORMATS, "-o", command="plot")
     from ..sweep import is_sweep_csv, plot_sweep_file  # a sweep's rows: y against x over its variants
     if len(runs) == 1 and is_sweep_csv(runs[0]):
         print(f"plot -> {plot_sweep_file(runs[0], args.x, args.y, args.out, title=args.title, size=args.size, dpi=args.dpi)}")
@@ -96,13 +100,11 @@ def run(args) -> int:
     for _, u in reversed(loaded):
         units.update(u)
     units.update(parse_units(args.units))
-    out = args.out or os.path.splitext(os.path.basename(runs[0]))[0] + ".png"
-    if os.path.splitext(out)[1].lower() not in FORMATS:
-        raise UsageError(f"error: cannot write a figure to '{out}'\n  fix: end it in {', '.join(FORMATS)}")
-    folder = os.path.dirname(os.path.abspath(out))
-    if not os.path.isdir(folder):
-        raise UsageError(f"error: no folder '{folder}' to write '{out}' into")
-    plot_runs(results, signals or None, out, labels=labels, units=units, title=args.title,
-              size=args.size, dpi=args.dpi, xlim=args.xlim)
+    try:
+        plot_runs(results, signals or None, out, labels=labels, units=units, title=args.title,
+                  size=args.size, dpi=args.dpi, xlim=args.xlim)
+    except OSError as e:
+        print(write_failed("plot", out, e), file=sys.stderr)
+        return 1
     print(f"plot -> {out}")
     return 0

@@ -73,7 +73,6 @@ def plot_sweep_file(path: str, x: str | None, y: str | None, out: str | None, **
                          f"{metric_cols[0].split('.')[-1] if metric_cols else 'METRIC'}")
     xc, yc = resolve_column(x, columns), resolve_column(y, columns)
     out = out or os.path.splitext(os.path.basename(path))[0] + ".png"
-    from ..plotting import FORMATS
-    if os.path.splitext(out)[1].lower() not in FORMATS:
-        raise UsageError(f"error: cannot write a figure to '{out}'\n  fix: end it in {', '.join(FORMATS)}")
+    from ..outputs import FIGURE_FORMATS, check_output
+    check_output(out, FIGURE_FORMATS, "-o", command="plot")
     return plot_sweep(rows, xc, yc, out, params=params, **kw)

@@ -10,13 +10,17 @@ PROGRESS_INTERVAL_S = 0.2
 
 
 class Progress:
-    """One line on stderr: variants done of the total, failures, time, an estimate of the time left."""
+    """One line on stderr: variants done of the total, failures, time, an estimate of the time left.
+
+    Shown on a terminal only: into a file or a pipe (a log) it would write a line per update.
+    """
 
     def __init__(self, total: int, done: int = 0, *, enabled: bool = True, stream=None, width: int = 28):
         self.total, self.done, self.failed = total, done, 0
         self.start_done = done
         self.enabled = enabled and total > 0
         self.stream = stream or sys.stderr
+        self.enabled = self.enabled and (stream is not None or _is_terminal(self.stream))
         self.width = width
         self.t0 = time.perf_counter()
         self.last = -math.inf
@@ -50,6 +54,13 @@ class Progress:
             self.update(force=True)
             self.stream.write("\n")
             self.stream.flush()
+
+
+def _is_terminal(stream) -> bool:
+    try:
+        return stream.isatty()
+    except (AttributeError, ValueError):  # no isatty, or closed
+        return False
 
 
 def format_duration(s: float) -> str:
