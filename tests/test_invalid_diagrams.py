@@ -36,6 +36,13 @@ EXPECTED_CODES = {
     "wire_backwards.yaml": {"E104"}, "wire_to_missing_block.yaml": {"E110"},
     "wrong_parameter_type.yaml": {"E106"}, "yaml_syntax.yaml": {"E100"}, "yaml_tab.yaml": {"E100"},
     "many_mistakes.yaml": {"E102", "E103", "E104", "E107", "E114", "E123"},
+    # hostile and degenerate input: every one answered as an honest mistake is (docs/format.md, Limits)
+    "not_utf8.yaml": {"E140"}, "nul_byte.yaml": {"E140"}, "utf16.yaml": {"E140"}, "too_deep.yaml": {"E142"},
+    "alias_bomb.yaml": {"E143"}, "alias_inside_itself.yaml": {"E143"}, "huge_integer.yaml": {"E106"},
+    "nonfinite_parameter.yaml": {"E106"}, "version_true.yaml": {"E101"}, "subsystem_folder.yaml": {"E109"},
+    "subsystem_device.yaml": {"E109"}, "too_many_steps.yaml": {"E150"}, "log_too_large.yaml": {"E151"},
+    "sample_time_denormal.yaml": {"E150"}, "too_many_states.yaml": {"E152"}, "too_many_ports.yaml": {"E106"},
+    "name_not_text.yaml": {"E101"},
 }
 
 

@@ -1,0 +1,4 @@
+gflow: 1
+simulation: {stop: 1}
+blocks:
+  s: {type: from_csv, file: /dev/zero}

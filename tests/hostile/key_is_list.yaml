@@ -1,0 +1,5 @@
+gflow: 1
+blocks:
+  [a, b]: {type: step}
+  ? {x: 1}
+  : {type: gain}

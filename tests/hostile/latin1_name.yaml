@@ -1,0 +1,3 @@
+gflow: 1
+blocks:
+  réf: {type: step}

@@ -1,0 +1,4 @@
+gflow: 1
+name: &n [a, [b, *n]]
+blocks:
+  ref: {type: step}

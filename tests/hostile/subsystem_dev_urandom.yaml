@@ -1,0 +1,3 @@
+gflow: 1
+blocks:
+  s: {type: subsystem, diagram: /dev/urandom}

@@ -1,0 +1,4 @@
+gflow: 1
+name: *nothing
+blocks:
+  ref: {type: step}
