@@ -1,0 +1,89 @@
+"""`gflow panel DIAGRAM`: the live front panel in the browser: the diagram with probes, scopes, knobs, start and stop."""
+
+from __future__ import annotations
+
+import sys
+
+from .common import add_set_option, add_setting_options, parse_devices, parse_sets, settings_from
+
+TARGETS = ("simulation", "hardware", "deployed")
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "panel", help="the live front panel in a browser: scopes, knobs, start/stop, probes on the diagram",
+        description="Serve DIAGRAM's front panel on a local web page and open it: the diagram with each wire's "
+                    "value, scopes of the logged signals, a slider and a field for each control (the `panel:` "
+                    "section's, or every tunable parameter of the controller blocks), start, stop and reset, "
+                    "the run's status and downloads of its CSV and of the diagram with the knobs' values. The "
+                    "loop runs in real time (the runner of `gflow run --target hardware`); a knob's new value "
+                    "is applied at the next tick. Under --target hardware, stop and every other way out set "
+                    "the outputs to 0. Ctrl-C ends the server.",
+        epilog="example: gflow panel diagrams/maglev_pid.yaml   "
+               "(or --target hardware --device nano=socket://127.0.0.1:5555 against `gflow device serve`)")
+    p.add_argument("diagram", help="the diagram file (YAML)")
+    p.add_argument("--target", choices=TARGETS, default="simulation",
+                   help="simulation (default): the model, paced by the wall clock; hardware: the board, blocks "
+                        "with a 'hardware:' entry use it; deployed: not available yet (refused)")
+    p.add_argument("--device", dest="devices", action="append", default=[], metavar="NAME=URL",
+                   help="override a device's port: a path or a pyserial URL such as socket://127.0.0.1:5555")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="the address to serve on (default 127.0.0.1: this computer only)")
+    p.add_argument("--port", type=int, default=5006, help="the port to serve on (default 5006; 0: any free port)")
+    p.add_argument("--no-browser", dest="browser", action="store_false", help="do not open a browser")
+    add_setting_options(p)   # --stop: when a run ends by itself (default 600 s); --output-step: the tick
+    add_set_option(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..errors import UsageError
+    if args.target == "deployed":
+        raise UsageError("gflow panel: --target deployed is not available yet: the panel runs the loop on this "
+                         "computer and talks to the board each tick\n  fix: use --target hardware (the same "
+                         "controller, run here against the board) or --target simulation")
+    try:
+        import bokeh  # noqa: F401  (an optional dependency)
+    except ImportError:
+        raise UsageError("gflow panel needs Bokeh, which is not installed\n"
+                         "  fix: pip install 'gflow[panel]'") from None
+    if args.stop is not None and not args.stop > 0:
+        raise UsageError(f"gflow panel: --stop must be a positive time, got {args.stop:g}")
+    from ..panel.server import PanelServer
+    from ..panel.session import Session
+
+    session = Session(args.diagram, target=args.target, devices=parse_devices(args.devices),
+                      settings=settings_from(args), sets=parse_sets(args.sets), stop=args.stop)
+    if session.warnings:
+        from ..errors import format_diagnostics
+        print(format_diagnostics(session.warnings), file=sys.stderr)
+    try:
+        server = PanelServer(session, host=args.host, port=args.port)
+    except OSError as e:
+        raise UsageError(f"gflow panel: cannot serve on {args.host}:{args.port}: {e.strerror or e}\n"
+                         "  fix: choose another --port (0: any free port)") from None
+    knobs = ", ".join(session.knobs) or "none"
+
+    def ready():
+        print(f"{args.diagram}: panel at {server.url}  (controls: {knobs}; Ctrl-C ends it)", file=sys.stderr)
+        if args.browser:
+            import webbrowser
+            webbrowser.open(server.url)
+
+    import signal
+
+    def terminate(signum, frame):   # SIGTERM ends the server as Ctrl-C does: the run stopped, outputs to 0
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, terminate)
+    try:
+        server.run(on_ready=ready)
+    except OSError as e:
+        raise UsageError(f"gflow panel: cannot serve on {args.host}:{server.port}: {e.strerror or e}\n"
+                         "  fix: choose another --port (0: any free port)") from None
+    except KeyboardInterrupt:
+        pass
+    rt = session.result
+    if rt is not None:
+        print(rt.summary())
+        print(f"{args.diagram}: {session.message}")
+    return 0

@@ -1,0 +1,317 @@
+"""The live panel without a browser: the `panel:` section and its defaults, knobs swapped into a running loop, the session, the write-back, the command and the server's routes (gflow/panel/)."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import urllib.request
+
+import numpy as np
+import pytest
+
+import gflow
+from gflow import api
+from gflow import cli
+from gflow.compile import compile_plan
+from gflow.errors import DiagramError
+from gflow.panel.knobs import KnobError, Retuner, default_range
+from gflow.panel.spec import check_panel
+from gflow.simulate import Simulation, simulate
+
+HERE = os.path.dirname(__file__)
+DIAGRAMS = os.path.join(HERE, "..", "diagrams")
+MAGLEV_PID = os.path.join(DIAGRAMS, "maglev_pid.yaml")
+MAGLEV_RIG = os.path.join(DIAGRAMS, "maglev_pid_rig.yaml")
+
+# x' = k x with the gain k a knob: x(t) = exp(k t), and exp(k1 t1 + k2 (t - t1)) once k moves at t1
+DECAY = """\
+gflow: 1
+name: decay
+simulation: {{stop: 1.0, solver: rk45, rtol: 1.0e-10, atol: 1.0e-12, output_step: 0.01}}
+blocks:
+  x: {{type: integrator, x0: 1.0}}
+  g: {{type: gain, k: -1.0}}
+wires:
+  - x -> g
+  - g -> x
+log: [x.y, g.y]
+units: {{x.y: m, g.y: m/s}}
+{panel}
+"""
+
+PANEL = """\
+panel:
+  window: 2.0
+  controls:
+    - {param: g.k, range: [-5, 0], step: 0.1, label: "decay rate"}
+  scopes:
+    - {signals: [x.y], title: position}
+"""
+
+
+def write(tmp_path, text: str, name: str = "d.yaml") -> str:
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+def panel_of(path: str, sink=None):
+    from gflow.errors import DiagnosticSink
+    sink = sink or DiagnosticSink()
+    diagram, checked, _ = api.check(path)
+    return check_panel(diagram, checked, sink), sink
+
+
+# --- the panel: section and its defaults -----------------------------------------------------------
+
+def test_without_a_panel_section_the_set_points_and_controllers_numbers_are_the_knobs_and_each_unit_a_scope():
+    panel, sink = panel_of(MAGLEV_PID)
+    assert not sink.items
+    # the set point (ref's level, not its time t_step) and the PID's numbers; sat, beam: not controllers
+    assert [k.key for k in panel.knobs] == ["ref.final", "pid.kp", "pid.ki", "pid.kd", "pid.n"]
+    for k in panel.knobs:
+        assert k.lo <= k.value <= k.hi and 0 < k.step < k.hi - k.lo
+    n = next(k for k in panel.knobs if k.key == "pid.n")
+    assert n.lo > 0 and n.unit == "rad/s"          # n must be > 0: the range keeps clear of 0
+    assert [(s.unit, s.signals) for s in panel.scopes] == [("mm", ["ref.y", "beam.y"]), ("V", ["pid.y", "sat.y"])]
+
+
+def test_a_sampled_pids_sample_time_is_no_knob_but_its_limits_are():
+    panel, _ = panel_of(MAGLEV_RIG)
+    assert [k.key for k in panel.knobs] == ["ref.final", "pid.kp", "pid.ki", "pid.kd", "pid.lower", "pid.upper"]
+
+
+def test_default_range_is_twice_the_value_of_its_sign_within_the_declared_bounds():
+    assert default_range(6.55, None)[:2] == (0.0, 13.1)
+    assert default_range(-12.0, None)[:2] == (-24.0, 0.0)
+    assert default_range(0.0, None)[:2] == (0.0, 1.0)
+    lo, hi, step = default_range(10.0, None)
+    assert step == 0.1 and (hi - lo) / step == 200
+
+
+def test_a_declared_panel_is_read_with_its_ranges_labels_and_scopes(tmp_path):
+    panel, sink = panel_of(write(tmp_path, DECAY.format(panel=PANEL)))
+    assert not sink.items
+    (k,) = panel.knobs
+    assert (k.key, k.lo, k.hi, k.step, k.label, k.value) == ("g.k", -5.0, 0.0, 0.1, "decay rate", -1.0)
+    assert [(s.title, s.signals, s.unit, s.window) for s in panel.scopes] == [("position", ["x.y"], "m", 2.0)]
+
+
+BAD_PANEL = """\
+panel:
+  windw: 2
+  controls:
+    - {param: gg.k}
+    - {param: g.kk}
+    - {param: x.x0, range: [0, 1]}
+    - {param: g.k, range: [1, 0]}
+    - {param: g.k, range: [0, 5]}
+  scopes:
+    - {signals: [x.yy]}
+    - {signals: [x.y, g.y]}
+"""
+
+
+def test_mistakes_in_the_panel_section_are_each_reported_with_file_line_col(tmp_path):
+    path = write(tmp_path, DECAY.format(panel=BAD_PANEL))
+    _, sink = panel_of(path)
+    got = sorted((d.pos.line, d.pos.col, d.code, d.what, d.fix) for d in sink.items)
+    lines = {line: n + 1 for n, line in enumerate(open(path).read().splitlines())}
+    line = {k: lines[k] for k in lines}
+    assert [g[:3] for g in got] == [
+        (line["  windw: 2"], 3, "E165"),
+        (line["    - {param: gg.k}"], 15, "E161"),
+        (line["    - {param: g.kk}"], 15, "E161"),
+        (line["    - {param: x.x0, range: [0, 1]}"], 15, "E162"),
+        (line["    - {param: g.k, range: [1, 0]}"], 27, "E163"),
+        (line["    - {param: g.k, range: [0, 5]}"], 15, "E161"),
+        (line["    - {signals: [x.yy]}"], 18, "E164"),
+        (line["    - {signals: [x.y, g.y]}"], 17, "E164"),
+    ]
+    text = "\n".join(f"{w} / {f}" for *_, w, f in got)
+    assert "did you mean 'window'?" in text and "did you mean 'g'?" in text and "did you mean 'k'?" in text
+    assert "did you mean 'x.y'?" in text and "'g.k' has two controls" in text
+    assert "x0 is an initial value" not in text and "is an initial value" in "\n".join(d.why for d in sink.items)
+
+
+def test_a_range_that_leaves_out_the_diagrams_value_is_an_error(tmp_path):
+    path = write(tmp_path, DECAY.format(panel="panel:\n  controls:\n    - {param: g.k, range: [0, 5]}\n"))
+    _, sink = panel_of(path)
+    (d,) = sink.items
+    assert (d.code, d.pos.col) == ("E163", 27) and "'g.k' is -1, outside its range [0, 5]" in d.what
+
+
+def test_gflow_panel_stops_on_the_sections_mistakes_before_serving(tmp_path, capsys):
+    path = write(tmp_path, DECAY.format(panel=BAD_PANEL))
+    assert cli.main(["panel", path, "--no-browser", "--port", "0"]) == 2
+    err = capsys.readouterr().err
+    assert f"{path}:" in err and "error[E161]" in err and "8 errors" in err
+    assert "Traceback" not in err
+
+
+def test_the_loader_takes_the_panel_section_and_check_passes(tmp_path):
+    path = write(tmp_path, DECAY.format(panel=PANEL))
+    assert cli.main(["check", path]) == 0
+    assert gflow.load(path).checked.diagram.panel is not None
+
+
+# --- knobs in a running loop -----------------------------------------------------------------------
+
+def test_a_gain_changed_mid_run_gives_the_analytic_decay_of_both_rates(tmp_path):
+    model = gflow.load(write(tmp_path, DECAY.format(panel="")))
+    system, checked = model.system, model.checked
+    sim = Simulation(system, model.settings)
+    rt = Retuner(system, checked)
+    g = checked.names.index("g")
+    with sim.numerics():
+        sim.events()
+        sim.advance_to(0.5)
+        swap = rt.prepare({g: {"k": -3.0}})          # compiled while the loop waits
+        rt.apply(swap)
+        sim.events()
+        sim.advance_to(1.0)
+        sim.events()
+    r = sim.result()
+    t = r.t
+    expected = np.where(t < 0.5, np.exp(-t), np.exp(-0.5 - 3.0 * (t - 0.5)))
+    np.testing.assert_allclose(r["x.y"], expected, rtol=1e-8, atol=1e-12)
+    k = t >= 0.5
+    np.testing.assert_allclose(r["g.y"][k], -3.0 * r["x.y"][k], rtol=1e-12)
+    assert swap.compile_s > 0 and swap.applied_s < swap.compile_s
+
+
+def test_a_swapped_pid_runs_as_the_diagram_compiled_with_that_gain():
+    model = gflow.load(MAGLEV_PID, settings={"stop": 0.2})
+    rt = Retuner(model.system, model.checked)
+    rt.apply(rt.prepare({model.checked.names.index("pid"): {"kp": 3.0, "kd": 0.01}}))
+    swapped = simulate(model.system, model.settings)
+    fresh = gflow.load(MAGLEV_PID, settings={"stop": 0.2}, set={"pid.kp": 3.0, "pid.kd": 0.01}).run()
+    np.testing.assert_array_equal(swapped.t, fresh.t)
+    np.testing.assert_allclose(swapped["beam.y"], fresh["beam.y"], rtol=1e-13, atol=1e-15)
+    unchanged = gflow.load(MAGLEV_PID, settings={"stop": 0.2}).run()
+    assert np.max(np.abs(unchanged["beam.y"] - fresh["beam.y"])) > 1e-3
+
+
+def test_two_changes_before_a_tick_both_reach_the_loop():
+    model = gflow.load(MAGLEV_PID, settings={"stop": 0.1})
+    rt = Retuner(model.system, model.checked)
+    pid = model.checked.names.index("pid")
+    first, second = rt.prepare({pid: {"kp": 3.0}}), rt.prepare({pid: {"ki": 20.0}})
+    rt.apply(first)
+    rt.apply(second)
+    fresh = gflow.load(MAGLEV_PID, settings={"stop": 0.1}, set={"pid.kp": 3.0, "pid.ki": 20.0}).run()
+    np.testing.assert_allclose(simulate(model.system, model.settings)["pid.y"], fresh["pid.y"], rtol=1e-13,
+                               atol=1e-13)
+
+
+def test_a_value_the_block_refuses_or_that_changes_the_plan_is_refused():
+    model = gflow.load(MAGLEV_RIG)
+    rt = Retuner(model.system, model.checked)
+    pid = model.checked.names.index("pid")
+    with pytest.raises(KnobError, match="sample times"):
+        rt.prepare({pid: {"sample_time": 0.02}})
+    with pytest.raises(KnobError, match="sample_time must be > 0"):
+        rt.prepare({pid: {"sample_time": -1.0}})
+    assert rt.requested == {}                     # nothing refused is remembered
+
+
+# --- the session ----------------------------------------------------------------------------------
+
+def test_a_session_runs_in_real_time_applies_a_knob_at_a_tick_logs_it_and_stops(tmp_path):
+    from gflow.panel.session import Session
+    path = write(tmp_path, DECAY.format(panel=PANEL).replace("output_step: 0.01", "output_step: 0.005"))
+    s = Session(path)
+    wall0 = time.perf_counter()
+    assert s.start() is None
+    deadline = time.monotonic() + 10
+    while s.sim_time() < 0.3 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert s.set_knob("g.k", -4.0) is None
+    while len(s.changes) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.2)
+    s.stop()
+    wall = time.perf_counter() - wall0
+    assert s.state == "stopped" and not s.running and "stopped at t =" in s.message
+    st = s.status()
+    assert 0.3 < st["t"] <= wall + 1e-9           # paced: never ahead of the wall clock
+    (t1, key, v), = s.changes[1:]
+    assert key == "g.k" and v == -4.0
+    r = read_back(s, tmp_path)
+    k = r.t >= t1 - 1e-12
+    np.testing.assert_array_equal(r["g.k"], np.where(k, -4.0, -1.0))      # the CSV shows when the knob moved
+    np.testing.assert_allclose(r["g.y"], r["g.k"] * r["x.y"], rtol=1e-12)  # and the loop had it from that row on
+    x1 = r["x.y"][k][0]
+    later = r.t[k]
+    np.testing.assert_allclose(r["x.y"][k], x1 * np.exp(-4.0 * (later - later[0])), rtol=1e-6)
+    assert s.set_knob("g.k", 1.0) is None and s.values["g.k"] == 1.0    # stopped: kept for the next start
+
+
+def read_back(session, tmp_path):
+    from gflow.results import read_run
+    out = str(tmp_path / "panel.csv")
+    session.write_csv(out)
+    return read_run(out)
+
+
+def test_the_diagram_comes_back_with_the_knobs_values_and_loads(tmp_path):
+    from gflow.panel.session import Session
+    s = Session(MAGLEV_PID)
+    assert s.set_knob("pid.kp", 8.25) is None
+    text = s.diagram_text()
+    assert "pid:   {type: pid, kp: 8.25, ki: 149.36" in text
+    assert "# Magnetic" not in text and text.count("\n") == open(MAGLEV_PID).read().count("\n")
+    out = tmp_path / "back.yaml"
+    out.write_text(text)
+    (tmp_path / "parts").mkdir()
+    for name in os.listdir(os.path.join(DIAGRAMS, "parts")):
+        (tmp_path / "parts" / name).write_text(open(os.path.join(DIAGRAMS, "parts", name)).read())
+    assert gflow.load(str(out)).checked.atoms[2].info.params.kp == 8.25
+
+
+def test_a_parameter_not_written_in_the_entry_is_added_to_it():
+    from gflow.panel.writeback import with_values
+    flow = "blocks:\n  g: {type: gain, k: 1.0}\n  h: {type: pid}\n"
+    assert with_values(flow, "x", {"h.kp": 2}) == "blocks:\n  g: {type: gain, k: 1.0}\n  h: {type: pid, kp: 2.0}\n"
+    block = "blocks:\n  h:\n    type: pid\n    ki: 1  # slow\n"
+    assert with_values(block, "x", {"h.kp": 2.5}) == "blocks:\n  h:\n    type: pid\n    ki: 1\n    kp: 2.5  # slow\n"
+
+
+def test_a_knob_refused_while_idle_keeps_its_value():
+    from gflow.panel.session import Session
+    s = Session(MAGLEV_PID)
+    problem = s.set_knob("pid.n", -5.0)
+    assert problem and "n" in problem and s.values["pid.n"] == 10000.0
+
+
+# --- the command and the server ------------------------------------------------------------------
+
+def test_target_deployed_is_refused_clearly(capsys):
+    assert cli.main(["panel", MAGLEV_PID, "--target", "deployed", "--no-browser"]) == 2
+    err = capsys.readouterr().err
+    assert "--target deployed is not available yet" in err and "fix: use --target hardware" in err
+
+
+def test_the_server_serves_the_page_from_itself_and_the_downloads():
+    pytest.importorskip("bokeh", reason="bokeh is not installed (pip install 'gflow[panel]')")
+    from gflow.panel.server import PanelServer
+    from gflow.panel.session import Session
+    s = Session(MAGLEV_PID)
+    server = PanelServer(s, port=0).start_in_thread()
+    try:
+        assert server.url.startswith("http://127.0.0.1:")
+        html = urllib.request.urlopen(server.url, timeout=10).read().decode()
+        import re
+        scripts = re.findall(r'<script[^>]+src="([^"]+)"', html)
+        assert scripts and all(src.startswith("/static/") for src in scripts), scripts   # no CDN
+        assert "cdn." not in html and "https://" not in html
+        for src in scripts:
+            assert urllib.request.urlopen(server.url.rstrip("/") + src.split("?")[0], timeout=10).status == 200
+        csv_text = urllib.request.urlopen(server.url + "run.csv", timeout=10).read().decode()
+        assert csv_text.splitlines()[0].startswith("t,ref.y [mm],beam.y [mm]") and "pid.kp" in csv_text
+        yaml_text = urllib.request.urlopen(server.url + "diagram.yaml", timeout=10).read().decode()
+        assert yaml_text == open(MAGLEV_PID).read()       # no knob moved: the file as it is
+    finally:
+        server.stop()
+    assert not math.isnan(s.period_s)

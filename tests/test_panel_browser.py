@@ -1,0 +1,199 @@
+"""The live panel in a real browser: headless Chromium driven by Selenium against `gflow panel`'s server, in simulation and against the virtual Nano.
+
+Skipped, saying why, without Chromium and its driver (sh .ci/install-browser.sh), selenium or
+bokeh. With GFLOW_PANEL_SCREENSHOTS=DIR the page is also saved as DIR/panel_simulation.png
+and DIR/panel_hardware.png (docs/panel.md's pictures are made so).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+
+import numpy as np
+import pytest
+
+from gflow.panel import browser
+
+HERE = os.path.dirname(__file__)
+DIAGRAMS = os.path.join(HERE, "..", "diagrams")
+MAGLEV_PID = os.path.join(DIAGRAMS, "maglev_pid.yaml")
+WAIT_S = 45.0
+TICK_S = 0.005   # the maglev loop ticks at 200 Hz here (1 kHz by default) to keep the tests' time short
+
+pytestmark = pytest.mark.skipif(bool(browser.missing()), reason=browser.missing() or "")
+
+# a constant through a knob's gain into an integrator: g.y is the knob's value, x.y's slope too
+RAMP = """\
+gflow: 1
+name: ramp
+simulation: {solver: rk4, step: 0.01}
+blocks:
+  one: {type: constant, value: 1.0}
+  g:   {type: gain, k: 2.0}
+  x:   {type: integrator}
+wires:
+  - one -> g
+  - g -> x
+log: [g.y, x.y]
+units: {g.y: m/s, x.y: m}
+panel:
+  window: 2.0
+  controls:
+    - {param: g.k, range: [0, 10], step: 0.5, label: speed}
+"""
+
+
+def wait_for(predicate, what: str, timeout_s: float = WAIT_S):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.05)
+    raise AssertionError(f"waited {timeout_s:g} s for {what}")
+
+
+@pytest.fixture(scope="module")
+def chromium():
+    with browser.Browser() as b:
+        yield b
+
+
+def open_panel(chromium, session):
+    from gflow.panel.server import PanelServer
+    server = PanelServer(session, port=0).start_in_thread()
+    chromium.console_errors()   # what an earlier page logged is not this one's
+    chromium.driver.get(server.url)
+    wait_for(lambda: chromium.js("return typeof Bokeh !== 'undefined' && Bokeh.documents.length > 0 && "
+                                 "Bokeh.documents[0].get_model_by_name('start') != null"), "the page to load")
+    return server
+
+
+def screenshot(chromium, name: str, tmp_path) -> str:
+    path = str(tmp_path / name)
+    chromium.driver.save_screenshot(path)
+    where = os.environ.get("GFLOW_PANEL_SCREENSHOTS")
+    if where:
+        shutil.copy(path, os.path.join(where, name))
+    return path
+
+
+def scope_t(chromium, j: int = 0) -> list:
+    return chromium.js(f"return Array.from(Bokeh.documents[0].get_model_by_name('scope{j}').data.t);")
+
+
+def test_a_slider_changes_the_running_loop_and_stop_stops_it(chromium, tmp_path):
+    from gflow.panel.session import Session
+    path = tmp_path / "ramp.yaml"
+    path.write_text(RAMP)
+    s = Session(str(path))
+    server = open_panel(chromium, s)
+    try:
+        assert chromium.console_errors() == []
+        chromium.click("start")
+        wait_for(lambda: len(scope_t(chromium)) > 20, "the scope's first points")
+        # the scope keeps up with the run: its last point is the loop's recent time, at one point a tick
+        t = np.asarray(scope_t(chromium))
+        assert s.sim_time() - t[-1] < 1.0
+        np.testing.assert_allclose(np.diff(t), s.period_s, rtol=1e-6)
+        chromium.set_model("slider:g.k", "value", 5.0)
+        t_set = wait_for(lambda: next((c[0] for c in s.changes[len(s.knobs):] if c[1] == "g.k"), None), "the knob to apply")
+        wait_for(lambda: s.sim_time() > t_set + 0.3, "the run to go on")
+        assert chromium.model("field:g.k", "value") == 5.0        # the numeric field follows the slider
+        chromium.click("stop")
+        wait_for(lambda: s.state == "stopped", "the run to stop")
+        t_stop = s.sim_time()
+        time.sleep(0.3)
+        assert s.sim_time() == t_stop and not s.running
+        wait_for(lambda: "stopped" in (chromium.model("status", "text") or ""), "the page to say stopped")
+        r = s.log_result()
+        before, after = r.t < t_set - 1e-9, r.t >= t_set - 1e-9
+        np.testing.assert_array_equal(r["g.y"][before], 2.0)      # the logged signal moved with the slider
+        np.testing.assert_array_equal(r["g.y"][after], 5.0)
+        np.testing.assert_array_equal(r.extra["g.k"], np.where(after, 5.0, 2.0))   # and so does the CSV
+        np.testing.assert_allclose(np.diff(r["x.y"][after]), 5.0 * s.period_s, rtol=1e-9)
+        assert chromium.console_errors() == []
+    finally:
+        server.stop()
+
+
+def test_the_maglev_panel_shows_probes_scopes_in_units_and_the_kp_slider_acts(chromium, tmp_path):
+    from gflow.panel.session import Session
+    s = Session(MAGLEV_PID, settings={"output_step": TICK_S})
+    server = open_panel(chromium, s)
+    try:
+        assert chromium.js("return Bokeh.documents[0].get_model_by_name('figure1').title.text;") == "pid.y, sat.y"
+        labels = chromium.js("const d = Bokeh.documents[0]; return [0, 1].map(j => { const f = "
+                             "d.get_model_by_name('figure' + j); return [String(f.left[0].axis_label), String(f.below[0].axis_label)]; });")
+        assert labels == [["value [mm]", "t [s]"], ["value [V]", "t [s]"]]
+        chromium.set_model("slider:ref.final", "value", 0.5)    # a set point the +-12 V can hold
+        wait_for(lambda: s.values["ref.final"] == 0.5, "the set point")
+        chromium.click("start")
+        wait_for(lambda: s.sim_time() > 1.5, "the loop to settle")
+        probe = "const m = Bokeh.documents[0].get_model_by_name('diagram'); " \
+                "return Bokeh.index.find_one(m).shadow_el.getElementById('probe-beam.y').textContent;"
+        wait_for(lambda: chromium.js(probe) not in ("…", None), "the beam's probe")
+        float(chromium.js(probe))
+        chromium.set_model("slider:pid.kp", "value", 2.0)
+        wait_for(lambda: any(c[1] == "pid.kp" and c[2] == 2.0 for c in s.changes[len(s.knobs):]), "kp to reach the loop")
+        t_kp = next(c[0] for c in s.changes[len(s.knobs):] if c[1] == "pid.kp")
+        wait_for(lambda: s.sim_time() > t_kp + 1.5, "the loop to answer")
+        screenshot(chromium, "panel_simulation.png", tmp_path)
+        r = s.log_result()
+        np.testing.assert_array_equal(r.extra["pid.kp"], np.where(r.t >= t_kp - 1e-9, 2.0, 6.55))
+        assert chromium.console_errors() == []
+    finally:
+        server.stop()
+    assert s.state == "stopped" and "pid:   {type: pid, kp: 2.0, ki: 149.36" in s.diagram_text()
+
+
+def test_against_the_virtual_nano_stop_leaves_every_pwm_pin_at_0(chromium, tmp_path):
+    from gflow.hardware.virtual_nano import VirtualNano
+    from gflow.panel.session import Session
+    with VirtualNano(listen="tcp://127.0.0.1:0", baud=115200, latency_ms=1.0) as board:
+        s = Session(MAGLEV_PID, target="hardware", devices={"nano": board.url})
+        server = open_panel(chromium, s)
+        try:
+            chromium.click("start")
+            wait_for(lambda: s.sim_time() > 1.0, "the rig to run a second")
+            assert any(any(d != 0 for d in duties.values()) for _, duties in board.pwm_history)  # it was driven
+            wait_for(lambda: "frames" in (chromium.model("status", "text") or ""), "the link statistics")
+            screenshot(chromium, "panel_hardware.png", tmp_path)
+            chromium.click("stop")
+            wait_for(lambda: s.state == "stopped", "the run to stop")
+            assert "every output set to 0" in s.message
+            assert all(v == 0 for v in board.last_pwm.values()), board.last_pwm
+            assert chromium.console_errors() == []
+        finally:
+            server.stop()
+
+
+def test_sigterm_to_gflow_panel_stops_a_running_rig_with_the_pins_at_0(chromium):
+    import re
+    import signal
+    import subprocess
+    import sys
+    from gflow.hardware.virtual_nano import VirtualNano
+    with VirtualNano(listen="tcp://127.0.0.1:0", baud=115200, latency_ms=1.0) as board:
+        proc = subprocess.Popen([sys.executable, "-m", "gflow.cli", "panel", MAGLEV_PID, "--target", "hardware",
+                                 "--device", f"nano={board.url}", "--no-browser", "--port", "0"],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            line = proc.stderr.readline()
+            url = re.search(r"http://127\.0\.0\.1:\d+/", line).group(0)
+            chromium.driver.get(url)
+            wait_for(lambda: chromium.js("return typeof Bokeh !== 'undefined' && Bokeh.documents.length > 0 && "
+                                         "Bokeh.documents[0].get_model_by_name('start') != null"), "the page")
+            chromium.click("start")
+            wait_for(lambda: any(any(d != 0 for d in duties.values()) for _, duties in board.pwm_history),
+                     "the rig to be driven")
+            proc.send_signal(signal.SIGTERM)
+            out, err = proc.communicate(timeout=WAIT_S)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.returncode == 0, err
+        assert "every output set to 0" in out, out + err
+        assert all(v == 0 for v in board.last_pwm.values()), board.last_pwm
