@@ -150,6 +150,22 @@ def test_gflow_panel_stops_on_the_sections_mistakes_before_serving(tmp_path, cap
     assert "Traceback" not in err
 
 
+def test_gflow_check_reports_the_panel_sections_mistakes_too(tmp_path, capsys):
+    path = write(tmp_path, DECAY.format(panel=BAD_PANEL))
+    assert cli.main(["check", path]) == 2
+    err = capsys.readouterr().err
+    assert "error[E161]" in err and "error[E165]" in err and "8 errors" in err and "Traceback" not in err
+
+
+def test_gflow_panel_speed_is_a_positive_factor_or_max_and_simulation_only(tmp_path, capsys):
+    path = write(tmp_path, DECAY.format(panel=PANEL))
+    assert cli.main(["panel", path, "--no-browser", "--port", "0", "--speed", "fast"]) == 2
+    assert "--speed must be a positive factor or 'max'" in capsys.readouterr().err
+    assert cli.main(["panel", path, "--no-browser", "--port", "0", "--speed", "-1"]) == 2
+    assert cli.main(["panel", path, "--no-browser", "--target", "hardware", "--speed", "2"]) == 2
+    assert "applies to a simulation" in capsys.readouterr().err
+
+
 def test_the_loader_takes_the_panel_section_and_check_passes(tmp_path):
     path = write(tmp_path, DECAY.format(panel=PANEL))
     assert cli.main(["check", path]) == 0

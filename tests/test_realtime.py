@@ -432,3 +432,39 @@ def test_no_accumulated_sleep_over_many_ticks(tmp_path, slow_block):
     # 200 overshoots of 50 us or more would add up to 10 ms; a busy machine alone makes a few ms
     assert np.median(last) < 5e-3, f"the last ticks are {np.median(last) * 1e3:.3f} ms off their deadlines"
     assert math.isclose(rt.result.t[-1], 0.4, abs_tol=1e-12)
+
+
+# --- pace: a factor of real time, or as fast as it goes (the panel's --speed) -------------------
+
+def _paced(speed, devices=()):
+    checked, plan, system, _, _ = realtime.prepare_run(os.path.join(DIAGRAMS, "maglev_pid.yaml"), target="simulation",
+                                                      settings={"stop": 0.2})
+    return realtime.RealtimeRun(system, checked.settings, 0.005, devices, speed=speed)
+
+
+def test_a_run_at_four_times_real_time_is_never_ahead_of_four_times_the_wall_clock():
+    rt = _paced(4.0)
+    wall0 = time.perf_counter()
+    res = rt.run()
+    wall = time.perf_counter() - wall0
+    assert res.ended == "done" and 0.2 / 4.0 <= wall      # paced: 0.2 s simulated take at least 50 ms
+    ticks = res.ticks
+    assert ticks.ran + ticks.skipped == 41
+    # a tick's actual time is in simulated seconds: wall time since the start times the speed
+    assert all(a >= n - 1e-9 for a, n in zip(ticks.t_actual, ticks.t_nominal))
+
+
+def test_as_fast_as_it_goes_runs_every_tick_and_equals_the_simulation():
+    res = _paced(math.inf).run()
+    assert res.ended == "done" and res.ticks.ran == 41 and res.ticks.skipped == 0 and res.ticks.overruns == 0
+    m = gflow.load(os.path.join(DIAGRAMS, "maglev_pid.yaml"), settings={"stop": 0.2})
+    ticked = ticked_run(m, 0.005)     # logged every 1 ms; the runner logs at its ticks
+    on_ticks = np.isin(np.round(ticked.t / 0.005, 9) % 1, 0.0)
+    np.testing.assert_allclose(res.result["beam.y"], ticked["beam.y"][on_ticks], rtol=0, atol=1e-12)
+
+
+def test_a_run_with_hardware_in_it_refuses_another_pace():
+    with pytest.raises(ValueError, match="real time"):
+        _paced(2.0, devices=[FakeDevice()])
+    with pytest.raises(ValueError, match="> 0"):
+        _paced(0.0)

@@ -39,6 +39,9 @@ def run(args) -> int:
             from ..hardware_check import check_hardware  # swaps' ports, devices, pins; the blocks are checked above
             check_hardware(checked, sink, device_overrides=dict(
                 d.split("=", 1) for d in args.devices if "=" in d), diagram=diagram)
+        if checked is not None and getattr(diagram, "panel", None) is not None:  # the front panel's section
+            from ..panel.spec import check_panel
+            check_panel(diagram, checked, sink)
         if plan is not None and not sink.has_errors and args.target == "simulation":  # what a run refuses
             sink.extend(work_diagnostics(plan, checked.settings, force=args.force))
         if sink.items:

@@ -31,6 +31,10 @@ def register(sub) -> None:
                    help="the address to serve on (default 127.0.0.1: this computer only)")
     p.add_argument("--port", type=int, default=5006, help="the port to serve on (default 5006; 0: any free port)")
     p.add_argument("--no-browser", dest="browser", action="store_false", help="do not open a browser")
+    p.add_argument("--speed", default="1",
+                   help="a simulation's pace: simulated seconds per wall-clock second (default 1: real time; "
+                        "e.g. 0.1 for slow motion, 10, or 'max': as fast as it goes); a run on hardware is "
+                        "always at real time")
     add_setting_options(p)   # --stop: when a run ends by itself (default 600 s); --output-step: the tick
     add_set_option(p)
     p.set_defaults(func=run)
@@ -47,13 +51,17 @@ def run(args) -> int:
     except ImportError:
         raise UsageError("gflow panel needs Bokeh, which is not installed\n"
                          "  fix: pip install 'gflow[panel]'") from None
+    speed = _speed(args.speed)
+    if speed != 1.0 and args.target != "simulation":
+        raise UsageError(f"gflow panel: --speed {args.speed} applies to a simulation; a run on hardware goes at "
+                         "the board's pace\n  fix: leave out --speed, or use --target simulation")
     if args.stop is not None and not args.stop > 0:
         raise UsageError(f"gflow panel: --stop must be a positive time, got {args.stop:g}")
     from ..panel.server import PanelServer
     from ..panel.session import Session
 
     session = Session(args.diagram, target=args.target, devices=parse_devices(args.devices),
-                      settings=settings_from(args), sets=parse_sets(args.sets), stop=args.stop)
+                      settings=settings_from(args), sets=parse_sets(args.sets), stop=args.stop, speed=speed)
     if session.warnings:
         from ..errors import format_diagnostics
         print(format_diagnostics(session.warnings), file=sys.stderr)
@@ -87,3 +95,19 @@ def run(args) -> int:
         print(rt.summary())
         print(f"{args.diagram}: {session.message}")
     return 0
+
+
+def _speed(text: str) -> float:
+    """--speed's value: a positive factor, or 'max' (as fast as it goes)."""
+    import math
+    from ..errors import UsageError
+    if text.strip().lower() in ("max", "inf"):
+        return math.inf
+    try:
+        speed = float(text)
+    except ValueError:
+        speed = math.nan
+    if not (speed > 0 and math.isfinite(speed)):
+        raise UsageError(f"gflow panel: --speed must be a positive factor or 'max', got {text!r}\n"
+                         "  fix: e.g. --speed 1 (real time), --speed 0.1 (slow motion) or --speed max")
+    return speed

@@ -248,12 +248,18 @@ class RealtimeRun:
     """One paced run of a compiled system with its devices (already bound, not yet opened)."""
 
     def __init__(self, system, settings, period_s: float, devices=(), *, policy: str = "skip",
-                 out: str | None = None, status: bool = False):
+                 out: str | None = None, status: bool = False, speed: float = 1.0):
         from gflow.settings import replace_settings
         if policy not in POLICIES:
             raise ValueError(f"overrun policy must be one of {', '.join(POLICIES)}, got {policy!r}")
+        if not speed > 0:
+            raise ValueError(f"the speed (simulated seconds per wall-clock second) must be > 0, got {speed!r}")
+        if speed != 1.0 and any(getattr(d, "paced_by_hardware", True) for d in devices):
+            raise ValueError("a run with hardware in it goes at real time (speed 1): the board's clock is the wall's")
         self.system = system
         self.T = float(period_s)
+        self.speed = float(speed)
+        self.wall_T = self.T / self.speed   # a tick's wall-clock period: 0 when as fast as it goes (speed inf)
         s = settings
         self.start = s.start
         self.grid = SampleGrid(self.T)   # tick k at start + k T: the grid of the time since the start
@@ -396,20 +402,21 @@ class RealtimeRun:
         ready = wall0
         status.next_at = wall0 + status.every
         k = 0
+        W = self.wall_T             # the wall-clock period of a tick (T at real time)
         while True:
             if signals.request:     # asked to stop: no I/O of another tick
                 return
             self.k = k
             t_k = self._t(k)
-            deadline = wall0 + k * T
-            if k > 0 and ready > deadline:  # the previous tick's work ended after this deadline
+            deadline = wall0 + k * W
+            if k > 0 and W > 0 and ready > deadline:  # the previous tick's work ended after this deadline
                 ticks.overruns += 1
                 if self.policy == "stop":
                     raise OverrunError(f"overrun: the loop was {(ready - deadline) * 1e3:.3f} ms late for this tick "
                                        f"(period {T * 1e3:g} ms, the last tick took {ticks.busy_s[-1] * 1e3:.3f} ms); "
                                        "use a longer sample_time, a faster link (baud, next_tick actuation with "
                                        "gflow's firmware) or --overrun skip", t=t_k, code="E450")
-                m = min(int((ready - wall0) // T) + 1, N + 1)  # the first tick still ahead
+                m = min(int((ready - wall0) // W) + 1, N + 1)  # the first tick still ahead
                 ticks.skipped += m - k
                 sim.events()            # tick k, without I/O
                 if m > N:
@@ -427,10 +434,11 @@ class RealtimeRun:
             if signals.request:     # came while waiting for this tick: it sends nothing
                 return
             began = perf()
-            if k > 0 and began >= deadline + T:   # woken a whole period late (the machine was busy): missed too
+            if k > 0 and W > 0 and began >= deadline + W:   # woken a whole period late (the machine was busy): missed too
                 ready = began
                 continue
-            actual = self.start + (began - wall0)
+            # the tick's time on the wall clock, in simulated seconds (as fast as it goes: none but its own)
+            actual = t_k if W == 0 else self.start + (began - wall0) * self.speed
             for d in devices:
                 d.before_hit(Z, t_k)
             t_read = perf()

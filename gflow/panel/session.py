@@ -39,6 +39,8 @@ class PanelStop(KeyboardInterrupt):
 class _PanelHook:
     """The panel's place in the runner's device list: applies knob changes, ends the run on request."""
 
+    paced_by_hardware = False   # the panel itself does not hold a run to the wall clock
+
     name = "panel"
     client = None
     link_stats = None
@@ -94,10 +96,12 @@ class Session:
     """One diagram on the panel: checked once, then run, stopped and restarted from the page."""
 
     def __init__(self, path: str, *, target: str = "simulation", devices: dict | None = None,
-                 settings: dict | None = None, sets: dict | None = None, stop: float | None = None):
+                 settings: dict | None = None, sets: dict | None = None, stop: float | None = None,
+                 speed: float = 1.0):
         from .spec import check_panel
         self.path = path
         self.target = target
+        self.speed = float(speed)   # simulated seconds per wall-clock second (inf: as fast as it goes)
         self.devices = dict(devices or {})
         self.settings = {k: v for k, v in (settings or {}).items() if v is not None}
         self.settings["stop"] = float(stop) if stop is not None else self.settings.get("stop", PANEL_STOP_S)
@@ -156,7 +160,7 @@ class Session:
                 retuner = Retuner(system, checked)
                 self.hook = _PanelHook(self, retuner)
                 self.runner = RealtimeRun(system, checked.settings, tick_period(checked, plan, checked.settings),
-                                          [self.hook] + list(binding.devices), policy="skip")
+                                          [self.hook] + list(binding.devices), policy="skip", speed=self.speed)
             except (GflowError, ValueError) as e:
                 self.state, self.message = "failed", str(e)
                 return str(e)
