@@ -120,16 +120,8 @@ def _as_1d(name: str, v) -> np.ndarray:
     return a
 
 
-def step_metrics(t, y, *, reference=None, final: float | None = None, initial: float | None = None,
-                 band: float = DEFAULT_BAND, rise: tuple[float, float] = DEFAULT_RISE,
-                 step_time: float | None = None) -> StepMetrics:
-    """Step-response metrics of y(t), stepinfo's definitions (see the module docstring).
-
-    reference: None, a number r, or an array over t (its final value is r; the first sample where it
-    departs from its initial value is the step time). final: y_final (default: the last sample).
-    initial: y_init (default: the last sample before the step, or the first sample when the step
-    is at the start). step_time: overrides the step time found from the reference (default t[0]).
-    """
+def _checked_record(t, y, band: float, rise) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """t and y as 1-D arrays of one length, and the rise fractions (low, high), checked with the band."""
     t = _as_1d("t", t)
     y = _as_1d("y", y)
     if len(t) != len(y):
@@ -139,18 +131,34 @@ def step_metrics(t, y, *, reference=None, final: float | None = None, initial: f
         raise MetricsError(f"rise fractions must satisfy 0 <= low < high <= 1, got {lo:g}, {hi:g}")
     if not 0.0 < band < 1.0:
         raise MetricsError(f"band must be a fraction between 0 and 1 (0.02 for 2 %), got {band:g}")
-    # a run that failed early or blew up still gets its (empty) metrics, with the reason
-    unusable = (f"only {len(t)} sample{'s' if len(t) != 1 else ''}" if len(t) < 2 else
-                "NaN or Inf values in the record (did the run fail?)"
-                if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))) else "")
-    if unusable:
-        nan = math.nan
-        return StepMetrics(nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, None,
-                           nan, band, (lo, hi), notes=(f"no metrics: {unusable}",))
-    if np.any(np.diff(t) < 0):
-        raise MetricsError("t must be non-decreasing")
+    return t, y, lo, hi
 
-    notes: list[str] = []
+
+def _unusable(t: np.ndarray, y: np.ndarray) -> str:
+    """Why the record gives no metrics (too short, NaN or Inf), or '' when it does."""
+    if len(t) < 2:
+        return f"only {len(t)} sample{'s' if len(t) != 1 else ''}"
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
+        return "NaN or Inf values in the record (did the run fail?)"
+    return ""
+
+
+@dataclass(frozen=True)
+class _StepBasis:
+    """Where the step is and what the response is measured against, each with where it came from."""
+
+    k0: int                     # the step's sample
+    initial: float              # y_init
+    final: float                # y_final
+    reference: float | None     # r
+    initial_source: str
+    final_source: str
+    reference_source: str
+
+
+def _step_basis(t: np.ndarray, y: np.ndarray, reference, final: float | None, initial: float | None,
+                step_time: float | None) -> _StepBasis:
+    """The step's sample, y_init, y_final and r, from the arguments of step_metrics and the record."""
     k0 = 0
     r = None
     ref_source = ""
@@ -169,7 +177,6 @@ def step_metrics(t, y, *, reference=None, final: float | None = None, initial: f
         k0 = int(np.searchsorted(t, step_time, side="left"))
         if k0 >= len(t) - 1:
             raise MetricsError(f"step time {step_time:g} s is at or after the end of the record ({t[-1]:g} s)")
-    t_step = float(t[k0])
     if initial is not None:
         yi, init_source = float(initial), "given"
     elif k0 > 0:
@@ -180,24 +187,22 @@ def step_metrics(t, y, *, reference=None, final: float | None = None, initial: f
         yf, final_source = float(final), "given"
     else:
         yf, final_source = float(y[-1]), "last sample"
+    return _StepBasis(k0, yi, yf, r, init_source, final_source, ref_source)
 
-    tw = t[k0:] - t_step
-    yw = y[k0:]
+
+def _measure(tw: np.ndarray, yw: np.ndarray, b: _StepBasis, band: float, lo: float,
+             hi: float) -> tuple[tuple[float, ...], list[str]]:
+    """The response's rise, peak, overshoot, settling and transient figures (StepMetrics' first ten), and notes."""
+    notes: list[str] = []
+    yi, yf = b.initial, b.final
     dy = yf - yi
-    nan = math.nan
-    ess = abs(r - yf) if r is not None else nan
-    if dy == 0.0:
-        notes.append(f"no step: y_final = y_init = {yf:g}, so the normalised metrics are undefined")
-        return StepMetrics(nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, ess, yf, yi, r, t_step,
-                           band, (lo, hi), final_source, init_source, ref_source, tuple(notes))
-
     yn = (yw - yi) / dy
     t_lo, _ = _first_crossing(tw, yn, lo)
     t_hi, i_hi = _first_crossing(tw, yn, hi)
     rise_time = t_hi - t_lo
     if i_hi < 0:
         notes.append(f"the response never reaches {100 * hi:g} % of the step: no rise time")
-        s_min = s_max = nan
+        s_min = s_max = math.nan
     else:
         s_min, s_max = float(yw[i_hi:].min()), float(yw[i_hi:].max())
 
@@ -216,11 +221,43 @@ def step_metrics(t, y, *, reference=None, final: float | None = None, initial: f
                      "or check the final value")
     elif settling > LATE_SETTLING_FRACTION * tw[-1] and tw[-1] > 0:
         notes.append(f"settles only in the last {100 * (1 - settling / tw[-1]):.0f} % of the record "
-                     f"(at {settling:.4g} s of {tw[-1]:.4g} s): y_final ({final_source}) may not be "
+                     f"(at {settling:.4g} s of {tw[-1]:.4g} s): y_final ({b.final_source}) may not be "
                      "steady yet; run longer or give the final value")
-    return StepMetrics(rise_time, float(tw[ip]), float(dev[ip]), float(yw[ip]), overshoot, undershoot,
-                       settling, transient, s_min, s_max, ess, yf, yi, r, t_step, band, (lo, hi),
-                       final_source, init_source, ref_source, tuple(notes))
+    return ((rise_time, float(tw[ip]), float(dev[ip]), float(yw[ip]), overshoot, undershoot,
+             settling, transient, s_min, s_max), notes)
+
+
+def step_metrics(t, y, *, reference=None, final: float | None = None, initial: float | None = None,
+                 band: float = DEFAULT_BAND, rise: tuple[float, float] = DEFAULT_RISE,
+                 step_time: float | None = None) -> StepMetrics:
+    """Step-response metrics of y(t), stepinfo's definitions (see the module docstring).
+
+    reference: None, a number r, or an array over t (its final value is r; the first sample where it
+    departs from its initial value is the step time). final: y_final (default: the last sample).
+    initial: y_init (default: the last sample before the step, or the first sample when the step
+    is at the start). step_time: overrides the step time found from the reference (default t[0]).
+    """
+    t, y, lo, hi = _checked_record(t, y, band, rise)
+    nan = math.nan
+    # a run that failed early or blew up still gets its (empty) metrics, with the reason
+    unusable = _unusable(t, y)
+    if unusable:
+        return StepMetrics(nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, None,
+                           nan, band, (lo, hi), notes=(f"no metrics: {unusable}",))
+    if np.any(np.diff(t) < 0):
+        raise MetricsError("t must be non-decreasing")
+    b = _step_basis(t, y, reference, final, initial, step_time)
+    t_step = float(t[b.k0])
+    tw = t[b.k0:] - t_step
+    yw = y[b.k0:]
+    ess = abs(b.reference - b.final) if b.reference is not None else nan
+    basis = (b.final, b.initial, b.reference, t_step, band, (lo, hi),
+             b.final_source, b.initial_source, b.reference_source)
+    if b.final - b.initial == 0.0:
+        note = f"no step: y_final = y_init = {b.final:g}, so the normalised metrics are undefined"
+        return StepMetrics(nan, nan, nan, nan, nan, nan, nan, nan, nan, nan, ess, *basis, (note,))
+    figures, notes = _measure(tw, yw, b, band, lo, hi)
+    return StepMetrics(*figures, ess, *basis, tuple(notes))
 
 
 def _fmt(v, unit: str = "") -> str:
