@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from gflow.block import MAJOR, Block, Param, Port
-from gflow.kernel import Kernel, lit, poly
+from gflow.block import MAJOR, Block, Icon, Limits, Param, Port
+from gflow.kernel import Kernel, KernelMethods, LinearKernel
+
+from gflow.notation import factors, frac, limits, num, poly, text
 from gflow.params import COMPLEX_VECTOR, FLOAT, INT, MATRIX, OPT_FLOAT, OPT_VECTOR, STR, VECTOR
 
 
@@ -32,9 +34,6 @@ def companion(num: np.ndarray, den: np.ndarray):
     a = den[1:]
     c = (b[1:] - a * d)[::-1].copy()
     return a[::-1].copy(), c, float(d), n
-
-
-KERNEL_ORDER = 12  # up to this order a single run inlines the realisation as float statements
 
 
 def coef_dot(c: np.ndarray, x):
@@ -104,7 +103,7 @@ def num_den_params(var: str) -> tuple[Param, Param]:
     )
 
 
-class CompanionForm(Block):
+class CompanionForm(LinearKernel, Block):
     """A SISO transfer function realised in controllable canonical form (prepared p.a_rev, p.c, p.d, p.n).
 
     One realisation for the continuous and the sampled transfer functions: the same step is
@@ -137,15 +136,8 @@ class CompanionForm(Block):
     def derivative(self, t, x, u, p):
         return companion_step(x, u, p)
 
-    def kernel(self, p):
-        if self.timing(p) is not None or p.n > KERNEL_ORDER or np.ndim(p.a_rev) != 1 or np.ndim(p.c) != 1:
-            return None  # sampled: the state is discrete, its update stays a method
-        y = poly((c, f"x{k}") for k, c in enumerate(p.c))
-        out = f"y0 = {y}" if p.d == 0.0 else f"y0 = {y} + {lit(p.d)} * u0"
-        dx = [f"dx{k} = x{k + 1}" for k in range(p.n - 1)]
-        if p.n:  # u - (a_rev . x), summed as companion_step's dot product
-            dx.append(f"dx{p.n - 1} = u0 - ({poly((a, f'x{k}') for k, a in enumerate(p.a_rev))})")
-        return Kernel(output=(out,), derivative=tuple(dx))
+    def fusable(self, p):  # sampled: the state is discrete, its update stays a method
+        return super().fusable(p) and np.ndim(p.a_rev) == 1 and np.ndim(p.c) == 1
 
     def update(self, t, x, u, p):
         return companion_step(x, u, p)
@@ -156,7 +148,7 @@ class CompanionForm(Block):
 
 # --- the blocks ---------------------------------------------------------------------------
 
-class Integrator(Block):
+class Integrator(KernelMethods, Block):
     """Integrates its input: y = x0 + integral of u dt, optionally held inside [lower, upper].
 
     With limits the output is clipped and the state stops at the limit: while the state is
@@ -184,14 +176,6 @@ class Integrator(Block):
     def n_modes(self, p):
         return 1 if p.lower is not None or p.upper is not None else 0  # 1.0: stopped at a limit
 
-    def modes(self, t, x, u, p):
-        """Stopped from this accepted point on: the state at (or past) a limit and the input pushing on."""
-        return (self._stops(x[0], u[0], p),)
-
-    @staticmethod
-    def _stops(x, v, p):
-        return ((x >= p.hi) & (v > 0)) | ((x <= p.lo) & (v < 0))
-
     def validate(self, p):
         lo = -np.inf if p.lower is None else p.lower
         hi = np.inf if p.upper is None else p.upper
@@ -209,24 +193,11 @@ class Integrator(Block):
     def initial_state(self, p):
         return np.array([p.x0])
 
-    def output(self, t, x, u, p):
-        if p.limited:
-            return np.minimum(np.maximum(x[0], p.lo), p.hi)
-        return x[0]
-
-    def derivative(self, t, x, u, p, m=None):
-        dx = np.empty_like(x)
-        if p.limited:  # stopped: the mode held over the step, or (outside the engine) decided now
-            v = u[0]
-            dx[0] = np.where(self._stops(x[0], v, p) if m is None else m[0] != 0.0, 0.0, v)
-        else:
-            dx[0] = u[0]
-        return dx
-
-    def kernel(self, p):
+    def arithmetic(self, p, w):
         if not p.limited:
             return Kernel(output=("y0 = x0",), derivative=("dx0 = u0",))
-        lo, hi = lit(p.lo), lit(p.hi)
+        lo, hi = w.lit(p.lo), w.lit(p.hi)
+        # stopped (the mode, held over the step): the state at (or past) a limit and the input pushing on
         return Kernel(output=(f"y0 = {lo} if x0 < {lo} else {hi} if x0 > {hi} else x0",),
                       derivative=("dx0 = 0.0 if m0 else u0",),
                       modes=(f"nm0 = 1.0 if (x0 >= {hi} and u0 > 0) or (x0 <= {lo} and u0 < 0) else 0.0",))
@@ -234,8 +205,15 @@ class Integrator(Block):
     def linearize(self, p):
         return np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1))
 
+    def icon(self, p):
+        lim = limits(p.lower, p.upper)
+        return Icon((frac("1", "s"),) + ((text(lim),) if lim else ()))
 
-class Derivative(Block):
+    def output_limits(self, p):
+        return Limits(p.lo, p.hi, "stopped at its limits") if p.limited else None
+
+
+class Derivative(LinearKernel, Block):
     """A filtered derivative: y = n s / (s + n) u, the slope of u seen through a first-order filter.
 
     A pure derivative cannot be simulated (it is improper and amplifies noise without
@@ -264,12 +242,12 @@ class Derivative(Block):
         dx[0] = p.n * (u[0] - x[0])  # the state follows u through n/(s+n)
         return dx
 
-    def kernel(self, p):
-        return Kernel(output=(f"y0 = {lit(p.n)} * (u0 - x0)",), derivative=(f"dx0 = {lit(p.n)} * (u0 - x0)",))
-
     def linearize(self, p):
         n = p.n
         return np.array([[-n]]), np.array([[n]]), np.array([[-n]]), np.array([[n]])
+
+    def icon(self, p):
+        return Icon((frac(f"{num(p.n)} s", f"s + {num(p.n)}"),))
 
 
 class TransferFunction(CompanionForm):
@@ -284,6 +262,9 @@ class TransferFunction(CompanionForm):
     inputs = (Port("u", doc="input signal"),)
     outputs = (Port("y", doc="output signal"),)
     params = num_den_params("s")
+
+    def icon(self, p):
+        return Icon((frac(poly(p.num), poly(p.den)),))
 
 
 class ZPK(CompanionForm):
@@ -317,6 +298,11 @@ class ZPK(CompanionForm):
     def prepare(self, p):
         p.a_rev, p.c, p.d, p.n = companion(p.gain * real_polynomial(p.zeros), real_polynomial(p.poles))
         return p
+
+    def icon(self, p):
+        k = num(p.gain)
+        top = (k + " " if k != "1" or not len(p.zeros) else "") + (factors(p.zeros) if len(p.zeros) else "")
+        return Icon((frac(top, factors(p.poles)),))
 
 
 def _matvec(M: np.ndarray, x):
@@ -403,7 +389,7 @@ def ss_params(a_unit: str = "") -> tuple[Param, ...]:
     )
 
 
-class StateSpaceForm(Block):
+class StateSpaceForm(LinearKernel, Block):
     """A state-space system from matrices a, b, c, d and x0 (`ss_params`), checked and prepared by the ss_ helpers.
 
     One realisation for the continuous and the sampled state-space blocks: a x + b u is the
@@ -442,15 +428,9 @@ class StateSpaceForm(Block):
     def vector_valued(self, p):
         return p.y_vector
 
-    def kernel(self, p):
-        if self.timing(p) is not None or p.u_vector or p.y_vector or p.ns > KERNEL_ORDER or np.ndim(p.a) != 2:
-            return None
-        n = p.ns
-        y = poly((p.c[0, j], f"x{j}") for j in range(n))
-        out = f"y0 = {y} + {lit(p.D[0, 0])} * u0" if p.has_d else f"y0 = {y}"
-        dx = tuple(f"dx{i} = " + poly([(p.a[i, j], f"x{j}") for j in range(n)] + [(p.b[i, 0], "u0")])
-                   for i in range(n))
-        return Kernel(output=(out,), derivative=dx)
+    def fusable(self, p):  # vector signals and matrices stacked per variant keep the methods
+        return super().fusable(p) and not (p.u_vector or p.y_vector) and np.ndim(p.a) == 2
+
 
     def linearize(self, p):
         return p.a.copy(), p.b.copy(), p.c.copy(), p.D.copy()
@@ -468,6 +448,9 @@ class StateSpace(StateSpaceForm):
 
     type_name = "state_space"
     params = ss_params("1/s")
+
+    def icon(self, p):
+        return Icon((text("ẋ = Ax + Bu"), text("y = Cx + Du"), text(f"{np.shape(p.a)[0]} states")))
 
 
 # --- transport delay --------------------------------------------------------------------------
@@ -506,7 +489,7 @@ class TransportDelay(Block):
     params = (
         Param("delay", FLOAT, "s", gt=0, doc="the time delay"),
         Param("initial", FLOAT, default=0.0, doc="the output until t - delay reaches the start of the run"),
-        Param("buffer_size", INT, default=1024, ge=2, doc="points of input history kept: at least delay / step"),
+        Param("buffer_size", INT, default=1024, ge=2, le=1_000_000, doc="points of input history kept: at least delay / step"),
         Param("interpolation", STR, default="pchip", choices=("pchip", "linear"),
               doc="between recorded points: pchip (smooth, no overshoot) or linear (as Simulink's)"),
         Param("pade_order", INT, default=5, ge=1, le=10, doc="order of the rational approximation of e^(-delay s) "

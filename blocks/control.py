@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from gflow.block import Block, Param, Port
-from gflow.kernel import Kernel, lit
+from gflow.block import Block, Icon, Limits, Param, Port
+from gflow.kernel import Kernel, KernelMethods
+from gflow.notation import factors, frac, limits, num, text
 from gflow.params import BOOL, FLOAT, OPT_FLOAT, STR
 from gflow.numeric import clip
 
@@ -14,7 +15,7 @@ from .continuous import CompanionForm, companion
 ANTI_WINDUP = ("clamping", "back_calculation", "none")
 
 
-class PID(Block):
+class PID(KernelMethods, Block):
     """A PID controller, parallel form: kp + ki/s + kd s / (1 + s/n), with optional limits.
 
     Continuous (sample_time none) or sampled. The derivative is always filtered: a pure
@@ -34,10 +35,10 @@ class PID(Block):
     solver step and held over the next one, so the integrator's right-hand side is smooth
     inside every step. Where the output slides along a limit (the unclipped output held at
     it while the error changes) the clamp then switches from step to step instead of inside
-    them, and an adaptive solver keeps its step: deciding it inside the steps, at every
-    stage, cost the paper's PID loop 30 times the steps (tests/blocks/test_control.py). A
-    variable-step solver ends the step in which the clamp switches at the switch (located on
-    the step's dense output), so the integral stops where the output meets the limit; a
+    them, and an adaptive solver keeps its step (deciding it at every stage would make it
+    chatter there: tests/blocks/test_control.py). A variable-step solver ends the step in
+    which the clamp switches at the switch (located on the step's dense output), so the
+    integral stops where the output meets the limit; a
     fixed-step solver switches at the step's end, up to one step late (an integrator
     overshoot of at most ki e h). Sliding, the clamp is held over the whole step after a
     flip (the error of that motion is of the order of the step).
@@ -124,11 +125,6 @@ class PID(Block):
     def n_modes(self, p):
         return 1 if p.mode == "clamping" and not p.discrete else 0  # 1.0: the integrator is clamped
 
-    def modes(self, t, x, u, p):
-        """Clamp from this accepted point on: the output beyond a limit and ki e pushing it further."""
-        v, ei, _ = self._continuous(x, u, p)
-        return (self._clamps(v, p.ki * ei, p),)
-
     def input_ports(self, p):
         return self.WEIGHTED_INPUTS if p.setpoint_weighting else self.inputs
 
@@ -158,27 +154,14 @@ class PID(Block):
         """Clamping's condition: the unclipped output v beyond a limit and the integrator's input pushing it on."""
         return ((v > p.hi) & (rate > 0)) | ((v < p.lo) & (rate < 0))
 
-    def _windup(self, rate, v, p, kb, m=None):
-        """The integrator's input (ki e, or its increment) corrected for anti-windup; v unclipped output.
-
-        kb is the tracking gain per unit of the rate: kb (continuous) or kb T (sampled); m the
-        clamp mode held over the step (continuous clamping; None: decided from v and rate now).
-        """
+    def _windup(self, rate, v, p, kb):
+        """The sampled integrator's increment corrected for anti-windup; v the unclipped output, kb the
+        tracking gain per sample (kb T)."""
         if p.mode == "clamping":
-            return np.where(self._clamps(v, rate, p) if m is None else m != 0.0, 0.0, rate)
+            return np.where(self._clamps(v, rate, p), 0.0, rate)
         if p.mode == "back_calculation":
             return rate + kb * (self._limit(v, p) - v)
         return rate
-
-    # continuous form: x = [I, xf]; I' = ki e, xf' = n (e_d - xf), D = kd n (e_d - xf)
-    def _continuous(self, x, u, p):
-        ep, ei, ed = self._errors(u, p)
-        v = x[0]
-        if p.has_p:
-            v = v + p.kp * ep
-        if p.has_d:
-            v = v + p.kdn * (ed - x[1])
-        return v, ei, ed
 
     # sampled form: z = [I[k-1], D[k-1], e_d[k-1]]
     def _sampled(self, x, u, p):
@@ -189,57 +172,47 @@ class PID(Block):
         return v, rate, d, ed
 
     def output(self, t, x, u, p):
+        if not p.discrete:
+            return super().output(t, x, u, p)  # the arithmetic's numpy rendering
         if u is None:  # kp = ki = kd = 0: no feedthrough
             return self._limit(x[0].copy(), p)
-        if p.discrete:
-            return self._limit(self._sampled(x, u, p)[0], p)
-        return self._limit(self._continuous(x, u, p)[0], p)
+        return self._limit(self._sampled(x, u, p)[0], p)
 
-    def derivative(self, t, x, u, p, m=None):
-        if p.mode == "none" or (m is not None and p.mode == "clamping"):
-            _, ei, ed = self._errors(u, p)  # the unclipped output is not needed (a batch's hot path)
-            v = None
-        else:
-            v, ei, ed = self._continuous(x, u, p)
-        dx = np.empty_like(x)
-        dx[0] = self._windup(p.ki * ei, v, p, p.kb, None if m is None else m[0])
-        if p.has_d:
-            dx[1] = p.n * (ed - x[1])
-        return dx
-
-    def kernel(self, p):
-        """The continuous form (the sampled one keeps its methods: its state is discrete)."""
+    def arithmetic(self, p, w):
+        """The continuous form, x = [I, xf]: I' = ki e (anti-windup aside), xf' = n (e_d - xf),
+        D = kd n (e_d - xf); the sampled one keeps its methods (its state is discrete)."""
         if p.discrete:
             return None
         if p.setpoint_weighting:  # the proportional, integral and derivative errors
-            errors = [f"w0 = {lit(p.b)} * u0 - u1", "w1 = u0 - u1", f"w2 = {lit(p.c)} * u0 - u1"]
+            errors = [f"w0 = {w.lit(p.b)} * u0 - u1", "w1 = u0 - u1", f"w2 = {w.lit(p.c)} * u0 - u1"]
             ep, ei, ed = "w0", "w1", "w2"
         else:
             errors, ep, ei, ed = [], "u0", "u0", "u0"
-        v = "x0"  # the unclipped output, as _continuous sums it
+        v = "x0"  # the unclipped output
         if p.has_p:
-            v += f" + {lit(p.kp)} * {ep}"
+            v += f" + {w.lit(p.kp)} * {ep}"
         if p.has_d:
-            v += f" + {lit(p.kdn)} * ({ed} - x1)"
-        lo, hi = lit(p.lo), lit(p.hi)
+            v += f" + {w.lit(p.kdn)} * ({ed} - x1)"
+        lo, hi = w.lit(p.lo), w.lit(p.hi)
         if not p.limited:
             out = [f"y0 = {v}"] if u_fed(p) else ["y0 = x0"]
         else:
             out = [f"w3 = {v}" if u_fed(p) else "w3 = x0", f"y0 = {lo} if w3 < {lo} else {hi} if w3 > {hi} else w3"]
-        der = [f"w4 = {lit(p.ki)} * {ei}"]
+        der = [f"w4 = {w.lit(p.ki)} * {ei}"]
         if p.mode == "clamping":
             der.append("dx0 = 0.0 if m0 else w4")  # the clamp, held over the step (modes)
         elif p.mode == "back_calculation":
-            der.append(f"dx0 = w4 + {lit(p.kb)} * (({lo} if w3 < {lo} else {hi} if w3 > {hi} else w3) - w3)")
+            der.append(f"dx0 = w4 + {w.lit(p.kb)} * (({lo} if w3 < {lo} else {hi} if w3 > {hi} else w3) - w3)")
         else:
             der.append("dx0 = w4")
         if p.has_d:
-            der.append(f"dx1 = {lit(p.n)} * ({ed} - x1)")
+            der.append(f"dx1 = {w.lit(p.n)} * ({ed} - x1)")
         # the derivative may run without the output (when nothing in the loop reads it): self-contained
         need_v = p.mode == "back_calculation"
         modes = ()
         if p.mode == "clamping":  # as modes(): clamped when the output is beyond a limit and ki e pushes it on
-            modes = tuple(errors + [f"w3 = {v}", f"w4 = {lit(p.ki)} * {ei}",
+            modes = tuple(errors + [f"w3 = {v}", f"w4 = {w.lit(p.ki)} * {ei}",
+
                                     f"nm0 = 1.0 if (w3 > {hi} and w4 > 0) or (w3 < {lo} and w4 < 0) else 0.0"])
         return Kernel(output=tuple((errors if u_fed(p) else []) + out),
                       derivative=tuple(errors + ([f"w3 = {v}"] if need_v else []) + der), modes=modes)
@@ -275,6 +248,24 @@ class PID(Block):
         else:
             A, B, C, D = np.zeros((1, 1)), p.ki * wi, np.ones((1, 1)), p.kp * wp
         return A, B, C, D
+
+    tuning_gains = ("kp", "ki", "kd")
+
+    def icon(self, p):
+        rows = [text(f"{k} {num(getattr(p, k))}") for k in ("kp", "ki", "kd") if getattr(p, k)]
+        if p.n is not None and p.kd:
+            rows.append(text(f"n {num(p.n)}"))
+        if limits(p.lower, p.upper):
+            rows.append(text(limits(p.lower, p.upper)))
+        if p.sample_time is not None:
+            rows.append(text(f"T = {num(p.sample_time)} s"))
+        return Icon(tuple(rows))
+
+    def output_limits(self, p):
+        return Limits(p.lo, p.hi, f"{p.anti_windup} anti-windup") if p.limited else None
+
+    def setpoint_input(self, p):
+        return 0 if p.setpoint_weighting else None  # r, then ym
 
 
 def u_fed(p) -> bool:
@@ -362,3 +353,6 @@ class LeadLag(CompanionForm):
             zeros.append(p.lag_zero)
             poles.append(p.lag_pole)
         return zeros, poles
+
+    def icon(self, p):
+        return Icon((frac(f"{num(p.kc)} {factors(p.zeros)}", factors(p.poles)),))

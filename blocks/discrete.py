@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gflow.block import Block, Param, Port
+from gflow.block import Block, Icon, Param, Port
+from gflow.notation import frac, num, poly, text
 from gflow.params import FLOAT, OPT_FLOAT, STR
 
 from .continuous import CompanionForm, StateSpaceForm, num_den_params, ss_params
@@ -55,6 +56,9 @@ class UnitDelay(Block):
     def linearize(self, p):
         return np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1))
 
+    def icon(self, p):
+        return Icon((frac("1", "z"), text(f"T = {num(p.sample_time)} s")))
+
 
 class ZeroOrderHold(Block):
     """Samples its input at the hits and holds it in between: y(t) = u(t_k) for t_k <= t < t_k+1.
@@ -76,6 +80,9 @@ class ZeroOrderHold(Block):
     def linearize(self, p):
         return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.ones((1, 1))
 
+    def icon(self, p):
+        return Icon((text(f"T = {num(p.sample_time)} s"),))
+
 
 class DiscreteTransferFunction(CompanionForm):
     """A discrete transfer function num(z)/den(z), coefficients in descending powers of z.
@@ -90,6 +97,9 @@ class DiscreteTransferFunction(CompanionForm):
     outputs = (Port("y", doc="output, held between hits"),)
     params = num_den_params("z") + sample_params()
     variable = "z"
+
+    def icon(self, p):
+        return Icon((frac(poly(p.num, "z"), poly(p.den, "z")), text(f"T = {num(p.sample_time)} s")))
 
 
 class DiscreteStateSpace(StateSpaceForm):

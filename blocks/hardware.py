@@ -1,11 +1,11 @@
 """Hardware I/O blocks (analog_in, pwm_out, digital_out, serial_in): sampled blocks that talk to a device under --target hardware and compute their simulation twin otherwise.
 
 Each names a device of the diagram's `devices:` section and runs at its `sample_time`,
-which is the tick of a real-time run (gflow/realtime.py). The block code is the twin: the
-same ports, the same quantization. Under --target hardware the runner binds the block to
-its device (gflow/hardware/io.py): an input block's prepared parameters then carry the
-array its device fills before each tick (`values`), and an output block's state holds the
-command its device sends (a signed duty, a level), so the block functions stay pure.
+which is the tick of a real-time run (gflow/hardware/realtime.py). The block code is the
+twin: the same ports, the same quantization. Each declares what it needs of its device in
+`hardware_io(p)` (an IODecl, gflow/iodecl.py); under --target hardware the runner hands an
+input block the tick's readings as its state, which it outputs at its hit, and sends an
+output block's command, its state (a signed duty, a level), so the block functions stay pure.
 
 Actuation timing of the output blocks (`actuation`):
 - same_tick (default): the command computed at tick k is written right after it is
@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from gflow.block import Block, Param, Port
+from gflow.iodecl import ANALOG_IN, AT_ONCE, DIGITAL_OUT, LINE_IN, NEXT_TICK, PWM_OUT, IODecl
 from gflow.params import FLOAT, INT, STR, VECTOR
 
 ACTUATION = ("same_tick", "next_tick")
@@ -93,6 +94,9 @@ class AnalogIn(Block):
     )
     direct_feedthrough = False
 
+    def n_states(self, p):
+        return len(p.channels)
+
     def validate(self, p):
         yield from whole_numbers(p.channels, "channels", "channels")
         if len(p.sim_volts) not in (1, len(p.channels)):
@@ -110,15 +114,23 @@ class AnalogIn(Block):
         p.single = len(p.channel_list) == 1
         p.scale = p.vref / p.divisor
         p.count_max = float(2 ** p.bits - 1)
-        volts = np.broadcast_to(np.asarray(p.sim_volts, dtype=float), (len(p.channel_list),))
-        counts = np.minimum(np.maximum(np.floor(volts / p.scale + 0.5), 0.0), p.count_max)
-        # the binding to a device replaces this array with the one it fills each tick
-        p.values = counts * p.scale if p.unit == "volts" else counts
         return p
 
+    def hardware_io(self, p):
+        return IODecl(ANALOG_IN, p.device, p.channel_list, "channels",
+                      full_scale=float(p.divisor) if p.unit == "volts" else None)
+
+    def initial_state(self, p):
+        """The twin's reading: sim_volts through the ADC."""
+        volts = np.broadcast_to(np.asarray(p.sim_volts, dtype=float), (len(p.channel_list),))
+        counts = np.minimum(np.maximum(np.floor(volts / p.scale + 0.5), 0.0), p.count_max)
+        return counts * p.scale if p.unit == "volts" else counts
+
     def output(self, t, x, u, p):
-        v = p.values
-        return v[0] if p.single else tuple(v)
+        return x[0] if p.single else tuple(x)
+
+    def update(self, t, x, u, p):
+        return x.copy()  # held: the reading changes only when a device hands in a new one
 
 
 class PWMOut(Block):
@@ -161,6 +173,9 @@ class PWMOut(Block):
         p.delayed = p.actuation == "next_tick"
         return p
 
+    def hardware_io(self, p):
+        return IODecl(PWM_OUT, p.device, p.pin_list, "pins", actuation=NEXT_TICK if p.delayed else AT_ONCE, safe=0.0)
+
     def output(self, t, x, u, p):
         d = x[0] if p.delayed else signed_duty(u[0], p.supply, p.bidirectional)
         return d * p.volts_per_duty
@@ -198,6 +213,9 @@ class DigitalOut(Block):
         p.delayed = p.actuation == "next_tick"
         return p
 
+    def hardware_io(self, p):
+        return IODecl(DIGITAL_OUT, p.device, (p.pin,), "pin", actuation=NEXT_TICK if p.delayed else AT_ONCE, safe=0.0)
+
     def output(self, t, x, u, p):
         return x[0] if p.delayed else np.where(u[0] > p.threshold, 1.0, 0.0)
 
@@ -230,10 +248,17 @@ class SerialIn(Block):
         tick_param(),
     )
     direct_feedthrough = False
+    n_states = 1
 
-    def prepare(self, p):
-        p.values = np.array([p.sim_value])  # the binding to a device fills its own array each tick
-        return p
+    def hardware_io(self, p):
+        return IODecl(LINE_IN, p.device, (p.field,), "field", timeout_s=float(p.timeout))
+
+    def initial_state(self, p):
+        """The twin's reading: sim_value."""
+        return np.array([float(p.sim_value)])
 
     def output(self, t, x, u, p):
-        return p.values[0]
+        return x[0]
+
+    def update(self, t, x, u, p):
+        return x.copy()  # held: the value changes only when a device hands in a new one

@@ -12,20 +12,15 @@ from __future__ import annotations
 import numpy as np
 
 from gflow.block import Block, Param, Port
-from gflow.kernel import Kernel, lit
-from gflow.params import INT, OPT_FLOAT, STR
+from gflow.kernel import Kernel, KernelMethods
+from gflow.params import INT, MAX_PORTS, OPT_FLOAT, STR
 
 OPERATORS = {"<": np.less, "<=": np.less_equal, ">": np.greater, ">=": np.greater_equal,
              "==": np.equal, "!=": np.not_equal}
 FUNCTIONS = ("and", "or", "xor", "nand", "nor", "not")
 
 
-def _bool(v):
-    """1.0 / 0.0 for a comparison's result, a bool or an array of them (a batch)."""
-    return np.asarray(v, dtype=float) if np.ndim(v) else (1.0 if v else 0.0)
-
-
-class Relational(Block):
+class Relational(KernelMethods, Block):
     """Compares two signals, or one with a constant: y = 1 when u1 OP u2 (or u1 OP value) holds, else 0.
 
     OP is one of <, <=, >, >=, ==, != (`operator`). With `value` given the block has one input
@@ -48,20 +43,12 @@ class Relational(Block):
     def input_ports(self, p):
         return self.ONE_INPUT if p.value is not None else self.inputs
 
-    def prepare(self, p):
-        p.op = OPERATORS[p.operator]
-        return p
-
-    def output(self, t, x, u, p):
-        right = u[1] if p.value is None else p.value
-        return _bool(p.op(u[0], right))
-
-    def kernel(self, p):
-        right = "u1" if p.value is None else lit(p.value)
+    def arithmetic(self, p, w):
+        right = "u1" if p.value is None else w.lit(p.value)
         return Kernel(output=(f"y0 = 1.0 if u0 {p.operator} {right} else 0.0",))
 
 
-class Logic(Block):
+class Logic(KernelMethods, Block):
     """A logical operator on n inputs, each true when not 0: and, or, xor (true for an odd count), nand, nor, not.
 
     y is 1.0 (true) or 0.0. `not` takes one input; the others take `n` (default 2).
@@ -72,7 +59,7 @@ class Logic(Block):
     outputs = (Port("y", doc="1 when the operator's result is true, 0 otherwise (no unit)"),)
     params = (
         Param("function", STR, default="and", choices=FUNCTIONS, doc="the operator"),
-        Param("n", INT, default=2, ge=1, doc="number of inputs (not: 1)"),
+        Param("n", INT, default=2, ge=1, le=MAX_PORTS, doc="number of inputs (not: 1)"),
     )
 
     def switches(self, p):
@@ -86,22 +73,7 @@ class Logic(Block):
         n = 1 if p.function == "not" else p.n
         return tuple(Port(f"u{i + 1}", doc=f"operand {i + 1}, true when not 0") for i in range(n))
 
-    def output(self, t, x, u, p):
-        truth = [np.not_equal(v, 0.0) for v in u]
-        f = p.function
-        if f == "not":
-            r = np.logical_not(truth[0])
-        elif f in ("and", "nand"):
-            r = np.logical_and.reduce(truth)
-        elif f in ("or", "nor"):
-            r = np.logical_or.reduce(truth)
-        else:
-            r = np.logical_xor.reduce(truth)
-        if f in ("nand", "nor"):
-            r = np.logical_not(r)
-        return _bool(r)
-
-    def kernel(self, p):
+    def arithmetic(self, p, w):
         terms = [f"(u{i} != 0.0)" for i in range(1 if p.function == "not" else p.n)]
         f = p.function
         if f == "not":
@@ -109,15 +81,17 @@ class Logic(Block):
         elif f in ("and", "nand", "or", "nor"):
             expr = (" and " if f in ("and", "nand") else " or ").join(terms)
             expr = f"not ({expr})" if f in ("nand", "nor") else expr
-        else:  # xor: an odd number of true inputs
-            expr = "(" + " + ".join(terms) + ") % 2 == 1"
+        else:  # xor: an odd number of true inputs, one exclusive or (!=) after another
+            expr = terms[0]
+            for term in terms[1:]:
+                expr = f"({expr} != {term})"
         return Kernel(output=(f"y0 = 1.0 if {expr} else 0.0",))
 
 
 CRITERIA = (">=", ">", "!=0")
 
 
-class Switch(Block):
+class Switch(KernelMethods, Block):
     """Passes u_true while the control meets the criterion, u_false otherwise (Simulink's Switch).
 
     criterion `>=` (default): control >= threshold; `>`: control > threshold; `!=0`: control is not 0
@@ -141,17 +115,7 @@ class Switch(Block):
         if p.criterion != "!=0" and p.threshold is None:
             yield "threshold", f"criterion {p.criterion} needs a threshold", "give threshold (e.g. 0)"
 
-    def _holds(self, c, p):
-        if p.criterion == "!=0":
-            return np.not_equal(c, 0.0)
-        return np.greater_equal(c, p.threshold) if p.criterion == ">=" else np.greater(c, p.threshold)
+    def arithmetic(self, p, w):
+        cond = "u1 != 0.0" if p.criterion == "!=0" else f"u1 {p.criterion} {w.lit(p.threshold)}"
 
-    def output(self, t, x, u, p):
-        holds = self._holds(u[1], p)
-        if np.ndim(holds) == 0 and np.ndim(u[0]) == 0 and np.ndim(u[2]) == 0:
-            return u[0] if holds else u[2]
-        return np.where(holds, u[0], u[2])
-
-    def kernel(self, p):
-        cond = "u1 != 0.0" if p.criterion == "!=0" else f"u1 {p.criterion} {lit(p.threshold)}"
         return Kernel(output=(f"y0 = u0 if {cond} else u2",))

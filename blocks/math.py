@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from functools import reduce
-
 import numpy as np
 
-from gflow.block import Block, Param, Port
-from gflow.kernel import Kernel, lit
-from gflow.params import FLOAT, INT, STR, VECTOR
+from gflow.block import Block, Icon, Param, Port
+from gflow.kernel import Kernel, KernelMethods, LinearKernel
+from gflow.notation import num, text
+from gflow.params import FLOAT, INT, MAX_PORTS, STR, VECTOR
 
 
 def _numbered_inputs(docs) -> tuple[Port, ...]:
@@ -30,7 +29,7 @@ def _min_max_inputs(n: int) -> tuple[Port, ...]:
     return _numbered_inputs(f"candidate {i + 1}" for i in range(n))
 
 
-class Gain(Block):
+class Gain(LinearKernel, Block):
     """Multiplies its input by a constant: y = k u."""
 
     type_name = "gain"
@@ -42,14 +41,14 @@ class Gain(Block):
     def output(self, t, x, u, p):
         return p.k * u[0]
 
-    def kernel(self, p):
-        return Kernel(output=(f"y0 = {lit(p.k)} * u0",))
-
     def linearize(self, p):
         return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.array([[p.k]])
 
+    def icon(self, p):
+        return Icon((text(num(p.k), True),), shape="triangle")
 
-class Sum(Block):
+
+class Sum(LinearKernel, Block):
     """Adds and subtracts its inputs, one sign per input: signs "+-" gives y = u1 - u2, "+-+" y = u1 - u2 + u3."""
 
     type_name = "sum"
@@ -58,6 +57,10 @@ class Sum(Block):
     params = (Param("signs", STR, default="++", pattern=r"[+-]+",
                     doc="one + or - per input, in order; the number of signs is the number of inputs"),)
     linear = True
+
+    def validate(self, p):
+        if len(p.signs) > MAX_PORTS:
+            yield "signs", f"{len(p.signs)} signs: a sum takes at most {MAX_PORTS} inputs", "add the terms in several sums"
 
     def input_ports(self, p):
         return _sum_inputs(p.signs)
@@ -81,18 +84,19 @@ class Sum(Block):
             y = y - u[i]
         return y
 
-    def kernel(self, p):
-        if p.two in ("+-", "++"):  # as output's two-input cases; the others through the general sum
-            return Kernel(output=(f"y0 = u0 {p.two[1]} u1",))
-        return Kernel(output=("y0 = 0.0" + "".join(f" + u{i}" for i in p.plus) + "".join(f" - u{i}" for i in p.minus),))
-
     def linearize(self, p):
         n = len(p.signs)
         d = np.array([[1.0 if c == "+" else -1.0 for c in p.signs]])
         return np.zeros((0, 0)), np.zeros((0, n)), np.zeros((1, 0)), d
 
+    def icon(self, p):
+        return Icon(shape="junction", signs=p.signs)
 
-class Product(Block):
+    def input_signs(self, p):
+        return tuple(1 if c == "+" else -1 for c in p.signs)
+
+
+class Product(KernelMethods, Block):
     """Multiplies and divides its inputs, one operator per input: ops "*/" gives y = u1 / u2, "**/" y = u1 u2 / u3.
 
     Division by zero gives +-Inf (0/0 gives NaN), as in IEEE arithmetic; when such a value
@@ -106,6 +110,10 @@ class Product(Block):
     params = (Param("ops", STR, default="**", pattern=r"[*/]+",
                     doc="one * (multiply) or / (divide) per input, in order; their number is the number of inputs"),)
 
+    def validate(self, p):
+        if len(p.ops) > MAX_PORTS:
+            yield "ops", f"{len(p.ops)} ops: a product takes at most {MAX_PORTS} inputs", "multiply in several products"
+
     def input_ports(self, p):
         return _product_inputs(p.ops)
 
@@ -116,10 +124,7 @@ class Product(Block):
 
     def output(self, t, x, u, p):
         if not p.div:
-            y = u[p.mul[0]]
-            for i in p.mul[1:]:
-                y = y * u[i]
-            return y
+            return super().output(t, x, u, p)  # the arithmetic's numpy rendering
         num = 1.0
         for i in p.mul:
             num = num * u[i]
@@ -129,27 +134,29 @@ class Product(Block):
         with np.errstate(divide="ignore", invalid="ignore"):  # IEEE results; the engine reports Inf/NaN
             return np.divide(num, den)
 
-    def kernel(self, p):
-        if p.div:  # a float division by zero raises where numpy gives Inf: keep the method
+    def arithmetic(self, p, w):
+        if p.div:  # a float division by zero raises where numpy gives Inf: output divides
             return None
         return Kernel(output=("y0 = " + " * ".join(f"u{i}" for i in p.mul),))
 
+    def icon(self, p):
+        words = [(f"u{k + 1}" if op == "*" else f"1/u{k + 1}") if k == 0 else
+                 (f" × u{k + 1}" if op == "*" else f" ÷ u{k + 1}") for k, op in enumerate(p.ops)]
+        return Icon((text("".join(words)),))
 
-class Abs(Block):
+
+class Abs(KernelMethods, Block):
     """The absolute value: y = |u|."""
 
     type_name = "abs"
     inputs = (Port("u", doc="the signal"),)
     outputs = (Port("y", doc="its magnitude |u|, in the units of u"),)
 
-    def output(self, t, x, u, p):
-        return np.abs(u[0])
-
-    def kernel(self, p):
+    def arithmetic(self, p, w):
         return Kernel(output=("y0 = abs(u0)",))
 
 
-class Sign(Block):
+class Sign(KernelMethods, Block):
     """The sign of the input: y = -1 for u < 0, 0 for u = 0, +1 for u > 0."""
 
     type_name = "sign"
@@ -159,15 +166,12 @@ class Sign(Block):
     def switches(self, p):
         return True
 
-    def output(self, t, x, u, p):
-        return np.sign(u[0])
-
-    def kernel(self, p):
+    def arithmetic(self, p, w):
         # NaN fails every comparison and comes out as itself, as from np.sign
         return Kernel(output=("y0 = 1.0 if u0 > 0.0 else -1.0 if u0 < 0.0 else 0.0 if u0 == 0.0 else u0",))
 
 
-class MinMax(Block):
+class MinMax(KernelMethods, Block):
     """The smallest (function: min) or largest (function: max) of its n inputs, like Simulink's MinMax."""
 
     type_name = "min_max"
@@ -175,22 +179,13 @@ class MinMax(Block):
     outputs = (Port("y", doc="the smallest (min) or largest (max) candidate (they share one unit)"),)
     params = (
         Param("function", STR, default="min", choices=("min", "max"), doc="which extreme to output"),
-        Param("n", INT, default=2, ge=1, doc="number of inputs (u1..un)"),
+        Param("n", INT, default=2, ge=1, le=MAX_PORTS, doc="number of inputs (u1..un)"),
     )
 
     def input_ports(self, p):
         return _min_max_inputs(p.n)
 
-    def prepare(self, p):
-        p.ufunc = np.minimum if p.function == "min" else np.maximum
-        return p
-
-    def output(self, t, x, u, p):
-        if len(u) == 1:
-            return u[0]
-        return reduce(p.ufunc, u)
-
-    def kernel(self, p):
+    def arithmetic(self, p, w):
         # a NaN candidate wins, as with np.minimum/np.maximum
         op = "<=" if p.function == "min" else ">="
         lines = ["y0 = u0"]
@@ -199,7 +194,7 @@ class MinMax(Block):
         return Kernel(output=tuple(lines))
 
 
-class Bias(Block):
+class Bias(KernelMethods, Block):
     """Adds a constant: y = u + bias."""
 
     type_name = "bias"
@@ -207,11 +202,8 @@ class Bias(Block):
     outputs = (Port("y", doc="u + bias, in the units of u"),)
     params = (Param("bias", FLOAT, doc="the value added to the input (in the signal's units)"),)
 
-    def output(self, t, x, u, p):
-        return u[0] + p.bias
-
-    def kernel(self, p):
-        return Kernel(output=(f"y0 = u0 + {lit(p.bias)}",))
+    def arithmetic(self, p, w):
+        return Kernel(output=(f"y0 = u0 + {w.lit(p.bias)}",))
 
 
 def _pow10(v):
@@ -256,7 +248,7 @@ class MathFunction(Block):
             return p.f(u[0])
 
 
-class Polynomial(Block):
+class Polynomial(KernelMethods, Block):
     """A polynomial of the input, highest power first: coefficients [a, b, c] give y = a u^2 + b u + c."""
 
     type_name = "polynomial"
@@ -264,11 +256,9 @@ class Polynomial(Block):
     outputs = (Port("y", doc="the polynomial's value at u"),)
     params = (Param("coefficients", VECTOR, min_len=1, doc="coefficients, highest power first"),)
 
-    def output(self, t, x, u, p):
-        return np.polyval(p.coefficients, u[0])
-
-    def kernel(self, p):
-        y = "0.0"  # Horner from 0, as np.polyval
-        for c in np.ravel(p.coefficients) if np.ndim(p.coefficients) == 1 else [p.coefficients]:
-            y = f"({y}) * u0 + {lit(c)}"
+    def arithmetic(self, p, w):
+        y = "0.0"  # Horner from 0, as np.polyval; coefficients stacked per variant (n, B) give rows of B
+        for c in np.asarray(p.coefficients, dtype=float):
+            y = f"({y}) * u0 + {w.lit(c)}"
         return Kernel(output=(f"y0 = {y}",))
+

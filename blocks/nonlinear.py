@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from gflow.block import MAJOR, Block, Param, Port
-from gflow.kernel import Kernel, lit
-from gflow.params import BOOL, FLOAT, STR, VECTOR
-from gflow.numeric import clip
+from gflow.block import MAJOR, Block, Icon, Limits, Param, Port
+from gflow.kernel import Kernel, KernelMethods
+from gflow.notation import limits, num, text
+from gflow.params import BOOL, FLOAT, LIMIT, STR, VECTOR
+
 
 # Static blocks are pure functions of u. The rate limiter, relay and backlash remember a
 # value: they are MAJOR blocks, whose state the engine replaces once per accepted solver
@@ -19,9 +20,10 @@ from gflow.numeric import clip
 RATE_CAP = 1e300
 
 
-def clip_kernel(y: str, v: str, lo, hi) -> str:
-    """The kernel statement y = clip(v, lo, hi), as numeric.clip's scalar path (NaN passes through)."""
-    return f"{y} = {lit(lo)} if {v} < {lit(lo)} else {lit(hi)} if {v} > {lit(hi)} else {v}"
+def clip_kernel(y: str, v: str, lo, hi, w) -> str:
+    """The kernel statement y = clip(v, lo, hi) (NaN passes through), its limits written by w."""
+    lo, hi = w.lit(lo), w.lit(hi)
+    return f"{y} = {lo} if {v} < {lo} else {hi} if {v} > {hi} else {v}"
 
 
 def _order_check(p, low: str, high: str):
@@ -30,28 +32,31 @@ def _order_check(p, low: str, high: str):
         yield low, f"{low} ({lo:g}) is above {high} ({hi:g})", f"make {low} <= {high} (swap them?)"
 
 
-class Saturation(Block):
+class Saturation(KernelMethods, Block):
     """Clips its input to [lower, upper]: y = min(max(u, lower), upper)."""
 
     type_name = "saturation"
     inputs = (Port("u", doc="the signal to clip"),)
     outputs = (Port("y", doc="the clipped signal, in [lower, upper]"),)
     params = (
-        Param("lower", FLOAT, doc="lowest output (in the signal's units; -inf: no lower limit)"),
-        Param("upper", FLOAT, doc="highest output (in the signal's units; inf: no upper limit)"),
+        Param("lower", LIMIT, doc="lowest output (in the signal's units; -inf: no lower limit)"),
+        Param("upper", LIMIT, doc="highest output (in the signal's units; inf: no upper limit)"),
     )
 
     def validate(self, p):
         yield from _order_check(p, "lower", "upper")
 
-    def output(self, t, x, u, p):
-        return clip(u[0], p.lower, p.upper)
+    def arithmetic(self, p, w):
+        return Kernel(output=(clip_kernel("y0", "u0", p.lower, p.upper, w),))
 
-    def kernel(self, p):
-        return Kernel(output=(clip_kernel("y0", "u0", p.lower, p.upper),))
+    def icon(self, p):
+        return Icon((text(limits(p.lower, p.upper)),))
+
+    def output_limits(self, p):
+        return Limits(p.lower, p.upper)
 
 
-class DeadZone(Block):
+class DeadZone(KernelMethods, Block):
     """Zero inside [lower, upper]; outside it the input minus the nearer edge: u - upper above, u - lower below."""
 
     type_name = "dead_zone"
@@ -65,12 +70,12 @@ class DeadZone(Block):
     def validate(self, p):
         yield from _order_check(p, "lower", "upper")
 
-    def output(self, t, x, u, p):
-        v = u[0]
-        return v - clip(v, p.lower, p.upper)
+    def arithmetic(self, p, w):
+        return Kernel(output=(clip_kernel("w0", "u0", p.lower, p.upper, w), "y0 = u0 - w0"))
 
-    def kernel(self, p):
-        return Kernel(output=(clip_kernel("w0", "u0", p.lower, p.upper), "y0 = u0 - w0"))
+    def icon(self, p):
+        return Icon((text(f"[{num(p.lower)}, {num(p.upper)}]"),))
+
 
 
 class RateLimiter(Block):
@@ -87,8 +92,8 @@ class RateLimiter(Block):
     inputs = (Port("u", doc="the signal to follow"),)
     outputs = (Port("y", doc="the rate-limited signal, in the units of u"),)
     params = (
-        Param("rising", FLOAT, "u/s", gt=0, doc="largest rate of increase, signal units per second"),
-        Param("falling", FLOAT, "u/s", lt=0, doc="largest rate of decrease, signal units per second, given as a negative number"),
+        Param("rising", LIMIT, "u/s", gt=0, doc="largest rate of increase, signal units per second"),
+        Param("falling", LIMIT, "u/s", lt=0, doc="largest rate of decrease, signal units per second, given as a negative number"),
     )
     n_states = 2  # [y_prev, t_prev]
     sample_time = MAJOR

@@ -3,41 +3,29 @@
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 
 import numpy as np
 
-from gflow.block import Block, Param, Port
-from gflow.kernel import Kernel, lit
+from gflow.block import Block, Icon, Param, Port
+from gflow.kernel import Kernel, KernelMethods
+from gflow.notation import num, text
 from gflow.params import FLOAT, INT, OPT_FLOAT, OPT_PATH, OPT_STR, OPT_VECTOR, STR
+from gflow.sourcefile import SourceFileError, read_text
 
 TWO_PI = 2.0 * math.pi
 
 
-# Time t is always a scalar but parameters may be arrays (a batch of variants): conditions on
-# t and a parameter take the plain-Python path for scalars and numpy's for arrays. A source
-# with a jump lists it in `breakpoints`, computed with the same float expressions as
-# `output`, so a step that ends exactly on a breakpoint sees the new value from there on.
+# Time t is always a scalar but parameters may be arrays (a batch of variants): the sources with
+# a kernel are written once as its statements (gflow.kernel.KernelMethods), whose numpy
+# rendering takes either. A source with a jump lists it in `breakpoints`, computed with the
+# same float expressions as its arithmetic, so a step that ends exactly on a breakpoint sees
+# the new value from there on.
 
 
-def _pick(cond, a, b):
-    """a where cond else b; a Python conditional when cond is a plain bool (the common case)."""
-    if cond is True:
-        return a
-    if cond is False:
-        return b
-    return np.where(cond, a, b)
-
-
-def _positive_part(d):
-    """max(d, 0) for a float or an array."""
-    if isinstance(d, float):
-        return d if d > 0.0 else 0.0
-    return np.maximum(d, 0.0)
-
-
-class Constant(Block):
+class Constant(KernelMethods, Block):
     """A constant value."""
 
     type_name = "constant"
@@ -47,14 +35,14 @@ class Constant(Block):
     direct_feedthrough = False
     linear = True
 
-    def output(self, t, x, u, p):
-        return p.value
+    def arithmetic(self, p, w):
+        return Kernel(output=(f"y0 = {w.lit(p.value)}",))
 
-    def kernel(self, p):
-        return Kernel(output=(f"y0 = {lit(p.value)}",))
+    def icon(self, p):
+        return Icon((text(num(p.value), True),))
 
 
-class Step(Block):
+class Step(KernelMethods, Block):
     """A step: `initial` before t_step, `final` from t_step on."""
 
     type_name = "step"
@@ -67,17 +55,17 @@ class Step(Block):
     )
     direct_feedthrough = False
 
-    def output(self, t, x, u, p):
-        return _pick(t >= p.t_step, p.final, p.initial)
-
-    def kernel(self, p):
-        return Kernel(output=(f"y0 = {lit(p.final)} if t >= {lit(p.t_step)} else {lit(p.initial)}",))
+    def arithmetic(self, p, w):
+        return Kernel(output=(f"y0 = {w.lit(p.final)} if t >= {w.lit(p.t_step)} else {w.lit(p.initial)}",))
 
     def breakpoints(self, p, stop):
         return np.ravel(p.t_step).tolist()
 
+    def icon(self, p):
+        return Icon((text(f"{num(p.initial)} → {num(p.final)}"), text(f"at {num(p.t_step)} s")))
 
-class Ramp(Block):
+
+class Ramp(KernelMethods, Block):
     """A ramp: `initial` until t_start, then rising at `slope` per second: y = initial + slope (t - t_start)."""
 
     type_name = "ramp"
@@ -90,18 +78,15 @@ class Ramp(Block):
     )
     direct_feedthrough = False
 
-    def output(self, t, x, u, p):
-        return p.initial + p.slope * _positive_part(t - p.t_start)
-
-    def kernel(self, p):
-        return Kernel(output=(f"w0 = t - {lit(p.t_start)}",
-                              f"y0 = {lit(p.initial)} + {lit(p.slope)} * (w0 if w0 > 0.0 else 0.0)"))
+    def arithmetic(self, p, w):
+        return Kernel(output=(f"w0 = t - {w.lit(p.t_start)}",
+                              f"y0 = {w.lit(p.initial)} + {w.lit(p.slope)} * (w0 if w0 > 0.0 else 0.0)"))
 
     def breakpoints(self, p, stop):
         return np.ravel(p.t_start).tolist()  # a kink: the solver should not step across it
 
 
-class Sine(Block):
+class Sine(KernelMethods, Block):
     """A sine wave: y = offset + amplitude sin(2 pi frequency t + phase)."""
 
     type_name = "sine"
@@ -119,11 +104,13 @@ class Sine(Block):
         p.omega = TWO_PI * p.frequency
         return p
 
-    def output(self, t, x, u, p):
-        return p.offset + p.amplitude * np.sin(p.omega * t + p.phase)
+    def arithmetic(self, p, w):
+        return Kernel(output=(f"y0 = {w.lit(p.offset)} + {w.lit(p.amplitude)} * sin({w.lit(p.omega)} * t + "
+                              f"{w.lit(p.phase)})",))
 
-    def kernel(self, p):
-        return Kernel(output=(f"y0 = {lit(p.offset)} + {lit(p.amplitude)} * sin({lit(p.omega)} * t + {lit(p.phase)})",))
+    def icon(self, p):
+        return Icon((text(f"{num(p.amplitude)} sin 2π·{num(p.frequency)} t"),))
+
 
 
 class Pulse(Block):
@@ -237,7 +224,8 @@ def _mix64(z: np.ndarray) -> np.ndarray:
 
 
 def _mix64_int(z: int) -> int:
-    """_mix64 of one number in Python ints (a few times faster than numpy for one sample)."""
+    """_mix64 of one number in Python ints (cheaper than numpy's scalar path for one sample)."""
+
     z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & _MASK64
     z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & _MASK64
     return z ^ (z >> 31)
@@ -326,15 +314,18 @@ class _TableError(ValueError):
 
 def _read_csv(path: str, column: str) -> tuple[np.ndarray, np.ndarray]:
     """(times, values) of a time,value CSV file; a header row and '#' comment lines are allowed."""
-    try:
-        with open(path, newline="", encoding="utf-8") as f:
-            rows = [(n, r) for n, r in enumerate(csv.reader(f), start=1)
-                    if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
+    try:  # a regular file of bounded size (not /dev/zero, not a FIFO), UTF-8
+        text = read_text(path, what="table file")
+        rows = [(n, r) for n, r in enumerate(csv.reader(io.StringIO(text, newline="")), start=1)
+                if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
     except FileNotFoundError:
         raise _TableError("file", f"no such file '{path}' (looked in {os.path.abspath(path)})",
                           "give an absolute path, or one relative to the diagram file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise _TableError("file", f"cannot read '{path}': {e}", "check the file") from None
+    except SourceFileError as e:
+        where = f" (line {e.line}, column {e.col})" if e.line else ""
+        raise _TableError("file", e.what + where + (f": {e.why}" if e.why else ""), e.fix) from None
+    except csv.Error as e:
+        raise _TableError("file", f"cannot read '{path}' as CSV: {e}", "check the file") from None
     if not rows:
         raise _TableError("file", f"'{path}' has no rows", "write one 'time,value' row per line")
     header = None

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gflow.block import Block, Param, Port
+from gflow.block import Block, Icon, Param, Port
 from gflow.params import FLOAT, STR
 
 
@@ -40,6 +40,9 @@ class Inport(Block):
     def output(self, t, x, u, p):
         return p.value
 
+    def icon(self, p):
+        return Icon(shape="port_in")
+
 
 class Outport(Block):
     """An output port of the diagram; the block's name is the port's name.
@@ -55,3 +58,6 @@ class Outport(Block):
 
     def output(self, t, x, u, p):
         return ()
+
+    def icon(self, p):
+        return Icon(shape="port_out")

@@ -37,10 +37,29 @@ How to add a block type (one class in one module of blocks/):
    trajectory slides along the switching surface (Simulink's modes do the same). A
    variable-step solver ends the step in which a mode switches at the switch, located by
    calling `modes` on the step's dense output: keep it a cheap pure function of (t, x, u).
-9. Optionally, for speed: `kernel(p)` returns the same arithmetic as statements on Python
-   floats (gflow/kernel.py says which names and operations a kernel may use), fused into a
-   single run's compiled functions in place of the method calls. Blocks with sampled or
-   MAJOR state keep their methods. The contract test checks every kernel against the methods.
+9. Write the arithmetic once (gflow/kernel.py): a nonlinear block subclasses
+   `KernelMethods` and writes `arithmetic(p, w)`, statements in the expression form
+   (gflow/codegen/form.py), from which its output, derivative and modes are derived; a linear
+   one subclasses `LinearKernel`, whose kernel comes from `linearize`. Runs fuse the kernel in
+   place of the method calls. Blocks with sampled or MAJOR state keep hand-written methods.
+   The contract test checks every kernel against the methods and linear ones against (A, B, C, D).
+10. A block that talks to a board under --target hardware sets `hardware = True` and returns
+   from `hardware_io(p)` an IODecl (gflow/iodecl.py): the kind of I/O, device, channels,
+   actuation and safe value. Its readings arrive in, and its command leaves from, its
+   discrete state, as gflow/iodecl.py says; the hardware layer reads nothing else of it.
+11. What the tools around the engine ask a block, each with a default that fits most blocks
+   (so the engine never names a block type):
+   - `icon(p)`: how `gflow draw` shows it, an `Icon` (shape, rows of text or fractions; the
+     strings written with gflow.notation). Default: a box listing the parameters that differ
+     from their defaults.
+   - `output_limits(p)`: the range it clips its output to, a `Limits` (lower, upper, and how
+     its state behaves while limited), or None (the default: it does not clip).
+   - `tuning_gains`: the parameters `gflow tune` may search (positive gains, in log scale);
+     empty (the default): the block is not tunable.
+   - `input_signs(p)`: the sign of each input of a block that adds its inputs (+1 or -1),
+     or None (the default); `setpoint_input(p)`: the input that takes a loop's set point
+     when the block reads set point and measurement apart, or None (the default). Tuning
+     finds a loop's reference through them.
 
 The class is checked when it is defined (`__init_subclass__`) and registered in REGISTRY.
 """
@@ -53,6 +72,7 @@ from typing import Any, ClassVar, Iterable
 
 import numpy as np
 
+from .notation import MINUS, text
 from .params import ParamType, ParamTypeError
 
 
@@ -134,6 +154,41 @@ class Param:
         return "; ".join(parts)
 
 
+ICON_SHAPES = ("box", "junction", "triangle", "port_in", "port_out")
+ICON_PARAM_ROWS = 4          # the default icon lists at most this many parameters
+ICON_VALUE_CHARS = 22        # and cuts a value's text at this length
+
+
+@dataclass(frozen=True)
+class Icon:
+    """How `gflow draw` shows a block: a shape and rows of text inside it, top down.
+
+    shape: 'box' (a rounded box, the type name on top, the rows under it), 'junction' (a
+    summing circle with one sign per input, `signs`), 'triangle' (a gain: the first row inside),
+    'port_in' / 'port_out' (a rounded tag holding the block's name: a diagram's own ports).
+    rows: gflow.notation.text(s, bold) lines and gflow.notation.frac(numerator, denominator)
+    fractions; signs: '+' or '-' per input of a junction.
+    """
+
+    rows: tuple = ()
+    shape: str = "box"
+    signs: str = ""
+
+    def __post_init__(self):
+        if self.shape not in ICON_SHAPES:
+            raise ValueError(f"icon shape '{self.shape}' is not one of {', '.join(ICON_SHAPES)}")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The range a block clips its output to (-inf / inf: that side is open), and how its state
+    behaves while the output is limited ('clamping anti-windup'; '' for a block without state)."""
+
+    lower: float
+    upper: float
+    how: str = ""
+
+
 class Params:
     """A block's converted parameters with attribute access; `prepare` adds derived ones."""
 
@@ -173,6 +228,7 @@ class Block:
     direct_feedthrough: ClassVar[Any] = True
     linear: ClassVar[bool] = False  # True: `linearize` gives an exact LTI model
     hardware: ClassVar[bool] = False  # True: talks to a device under --target hardware
+    tuning_gains: ClassVar[tuple[str, ...]] = ()  # parameters `gflow tune` may search (positive gains)
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -291,8 +347,9 @@ class Block:
         engine lands steps on the diagram's discontinuities that many seconds later too."""
         return None
 
-    def kernel(self, p: Params):
-        """This block's Kernel for one run with parameters p, or None: it is called through its methods."""
+    def kernel(self, p: Params, w=None):
+        """This block's Kernel for parameters p, its values written by the literal writer w
+        (gflow.codegen.literals), or None: it is called through its methods."""
         return None
 
     def vector_valued(self, p: Params) -> bool:
@@ -307,9 +364,55 @@ class Block:
         """
         raise NotImplementedError(f"{self.type_name} cannot be linearized")
 
+    def hardware_io(self, p: Params):
+        """The IODecl of a hardware block (gflow/iodecl.py): what it asks of its device; None otherwise."""
+        return None
+
     def linear_how(self, p: Params) -> str:
         """How `linearize` models the block, as linear analysis reports it."""
         return "exact"
+
+    # --- what the tools around the engine ask (drawing, tuning) -----------------------------
+    def icon(self, p: Params) -> Icon:
+        """How `gflow draw` shows the block; by default a box listing the parameters that differ
+        from their defaults (at most ICON_PARAM_ROWS of them)."""
+        rows = []
+        for decl in self.params:
+            v = p.get(decl.name)
+            if v is None or _is_default(decl, v):
+                continue
+            shown = decl.type.show(v)
+            if len(shown) > ICON_VALUE_CHARS:
+                shown = shown[:ICON_VALUE_CHARS - 2] + "…"
+            rows.append(text(f"{decl.name} {shown}".replace("-", MINUS)))
+            if len(rows) == ICON_PARAM_ROWS:
+                break
+        return Icon(tuple(rows))
+
+    def output_limits(self, p: Params) -> Limits | None:
+        """The range the block clips its output to, or None when it does not clip it."""
+        return None
+
+    def input_signs(self, p: Params) -> tuple[int, ...] | None:
+        """+1 or -1 for each input of a block that adds its inputs (a sum), else None."""
+        return None
+
+    def setpoint_input(self, p: Params) -> int | None:
+        """The input taking a loop's set point when the block reads set point and measurement
+        apart (a controller with set-point weighting), else None."""
+        return None
+
+
+def _is_default(decl: Param, v: Any) -> bool:
+    if decl.required or decl.default is None:
+        return False
+    try:
+        default = decl.type.convert(decl.default)
+    except (ValueError, TypeError):
+        return False
+    if isinstance(v, str) or isinstance(default, str):
+        return v == default
+    return np.shape(v) == np.shape(default) and bool(np.all(np.asarray(v) == np.asarray(default)))
 
 
 def convert_params(cls: type[Block], raw: dict[str, Any]) -> tuple[Params, list[tuple[str, str]]]:

@@ -1,100 +1,99 @@
-"""Kernels: a block's behaviour as straight-line statements on Python floats, fused into one run's hot path.
+"""Kernels: a block's arithmetic written once, as statements, fused into runs and rendered as its methods.
 
-A block's pure methods are written with numpy so that one code path runs a single run and a
-batch of variants alike. For a single run that costs one Python call and a few small arrays
-per block and per derivative evaluation, several times the arithmetic itself. A block may
-therefore also give its `kernel(p)`: the same arithmetic as statements on floats, which
-compile.py pastes, renamed, into one generated function per evaluation mode (the way
-Simulink Coder inlines a block's TLC template). Blocks without a kernel are called as before,
-in the same function; the contract test checks every kernel against the block's methods.
+A block gives its arithmetic in one of two ways (gflow.block's contract, item 9):
 
-Names a kernel may use: `t` (time), `u0, u1, ...` (inputs), `x0, x1, ...` (its state),
-`y0, y1, ...` (its outputs, which `output` assigns), `dx0, dx1, ...` (its derivatives, which
-`derivative` assigns), `w0, w1, ...` (its temporaries), `m0, m1, ...` (its modes, held over
-the step: see Block.n_modes), `nm0, nm1, ...` (the modes from here on, which `modes` assigns),
-and the helpers of HELPERS.
-Parameter values enter as literals written by `lit` (in a batch, a value that differs
-between variants enters as `LA[k]`, an array over them: see array_literals). The arithmetic is limited to what
-cannot raise on floats where numpy would return inf or nan: +, -, *, division by a non-zero
-literal, comparisons and conditional expressions (no `/` by a signal, no `**`, no `math.exp`).
-NaN must propagate as it does through the numpy methods (write `a if a > b else b`, whose
-comparison is False for NaN, in the order that keeps a NaN input).
+- `KernelMethods`: the block writes `arithmetic(p, w)`, a Kernel of statements in the
+  expression form (gflow.codegen.form), its parameter values written by the literal writer w.
+  A single run pastes them, on floats, into its generated functions (compile.py); a batch
+  pastes their numpy rendering; and the block's `output`, `derivative` and `modes` methods are
+  that numpy rendering too (gflow.codegen.derive), so all three run the same arithmetic.
+- `LinearKernel`: a linear block's kernel is generated from its (A, B, C, D) (`linearize`);
+  its methods are the matrix products of the same form.
+
+Blocks with neither (table lookups, sampled and MAJOR-state blocks, hardware twins) are called
+through their hand-written methods. The contract test checks every kernel against the methods.
 """
 
 from __future__ import annotations
 
-import math
-import re
-from contextlib import contextmanager
-from dataclasses import dataclass
-from numbers import Real
+import weakref
 
-import numpy as np
+from .codegen import derive, linear
+from .codegen.form import Kernel, NotScalar, rename
+from .codegen.literals import FLOATS, FloatLiterals, TableLiterals
+from .codegen.python_floats import NAMESPACE as HELPERS
 
-HELPERS = {"sin": math.sin, "cos": math.cos, "INF": math.inf, "NAN": math.nan}
-NAME = re.compile(r"\b(dx|nm|u|x|y|w|m)(\d+)\b")
+__all__ = ["FLOATS", "HELPERS", "FloatLiterals", "Kernel", "KernelMethods", "LinearKernel", "NotScalar",
+           "TableLiterals", "derived", "rename"]
 
+KERNEL_ORDER = 12  # up to this many states a linear block's kernel is written out, entry by entry
 
-@dataclass(frozen=True)
-class Kernel:
-    """Statements computing a block's outputs and, for continuous blocks, its derivatives."""
-
-    output: tuple[str, ...] = ()
-    derivative: tuple[str, ...] = ()
-    modes: tuple[str, ...] = ()  # blocks with modes: nm0.. from u, x (as Block.modes)
+_DERIVED: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
-class NotScalar(Exception):
-    """A parameter is not one number (a batch of variants): the block runs through its methods."""
+def derived(block, p) -> derive.Methods:
+    """The methods made from block.arithmetic(p, ...), compiled at the first call for these parameters
+    (a Params object is read once: new values come in a new Params, as prepare and batches make them)."""
+
+    made = _DERIVED.get(p)
+    if made is None:
+        table: list = []
+        k = block.arithmetic(p, TableLiterals(table))
+        if k is None:
+            raise NotImplementedError(f"{block.type_name} has no arithmetic for these parameters")
+        made = derive.methods(k, block.type_name, len(block.input_ports(p)), block.state_size(p),
+                              len(block.output_ports(p)), block.mode_count(p), table)
+        _DERIVED[p] = made
+    return made
 
 
-_ARRAYS: list | None = None  # while a batch's kernels are written: the per-variant values lit() names
+class KernelMethods:
+    """A block whose arithmetic is its `arithmetic(p, w)` statements; put it before Block in the bases.
+
+    The kernel a run fuses is those statements written with the run's writer, and output,
+    derivative and modes are their numpy rendering. A block whose arithmetic depends on the
+    parameters may return None from `arithmetic` for some of them and handle those in its own
+    method, calling this one (super()) otherwise.
+    """
+
+    def arithmetic(self, p, w) -> Kernel | None:
+        raise NotImplementedError(f"{type(self).__name__} declares KernelMethods but no arithmetic()")
+
+    def kernel(self, p, w=FLOATS):
+        return self.arithmetic(p, FLOATS if w is None else w)
+
+    def output(self, t, x, u, p):
+        return derived(self, p).output(t, x, u)
+
+    def derivative(self, t, x, u, p, m=None):
+        d = derived(self, p).derivative
+        if d is None:
+            raise NotImplementedError(f"{self.type_name} has continuous states but no derivative statements")
+        return d(t, x, u, m)
+
+    def modes(self, t, x, u, p):
+        fn = derived(self, p).modes
+        if fn is None:
+            raise NotImplementedError(f"{self.type_name} declares modes but no modes statements")
+        return fn(t, x, u)
 
 
-@contextmanager
-def array_literals(table: list):
-    """While kernels are written for a batch, lit() of one value per variant (a 1-D float array)
-    appends it to table and writes `LA[k]`, its place there, instead of raising NotScalar."""
-    global _ARRAYS
-    before, _ARRAYS = _ARRAYS, table
-    try:
-        yield table
-    finally:
-        _ARRAYS = before
+class LinearKernel:
+    """A linear block whose kernel is generated from its (A, B, C, D); put it before Block in the bases.
 
+    `fusable(p)` says when the kernel applies (by default: continuous, at most KERNEL_ORDER
+    states); a linearize that cannot take parameters stacked per variant (a ValueError or
+    TypeError) leaves the block to its methods.
+    """
 
-def lit(v) -> str:
-    """A number as Python source that evaluates to exactly that float (inf and nan by name)."""
-    if isinstance(v, bool) or not isinstance(v, Real):
+    def fusable(self, p) -> bool:
+        return self.timing(p) is None and self.state_size(p) <= KERNEL_ORDER
+
+    def kernel(self, p, w=FLOATS):
+        if not self.fusable(p):
+            return None
         try:
-            if getattr(v, "ndim", 1) != 0:
-                a = np.asarray(v)
-                if _ARRAYS is not None and a.ndim == 1 and a.dtype.kind == "f":
-                    _ARRAYS.append(a)
-                    return f"LA[{len(_ARRAYS) - 1}]"
-                raise NotScalar(repr(v))
-        except TypeError:
-            raise NotScalar(repr(v)) from None
-    f = float(v)
-    if math.isnan(f):
-        return "NAN"
-    if math.isinf(f):
-        return "INF" if f > 0 else "(-INF)"
-    return f"({f!r})" if f < 0 else repr(f)
-
-
-def poly(terms) -> str:
-    """sum of coef * name over (coef, name) pairs, zero coefficients left out, in the given order."""
-    parts = [f"{lit(c)} * {n}" for c, n in terms if float(c) != 0.0]
-    return " + ".join(parts) if parts else "0.0"
-
-
-def rename(line: str, names: dict[str, str]) -> str:
-    """The statement with its kernel names replaced (names maps 'u0' -> 's3', ...)."""
-    def sub(m: re.Match) -> str:
-        key = m.group(0)
-        try:
-            return names[key]
-        except KeyError:
-            raise ValueError(f"kernel statement uses '{key}', which this block does not have: {line!r}") from None
-    return NAME.sub(sub, line)
+            A, B, C, D = self.linearize(p)[:4]
+            return linear.statements(A, B, C, D, FLOATS if w is None else w)
+        except (ValueError, TypeError):
+            return None

@@ -17,4 +17,4 @@ def ctrl_c_after_half_a_second(monkeypatch):
             raise KeyboardInterrupt
         return real(self, t, x, u, p)
     monkeypatch.setattr(gflow.blocks.math.Gain, "output", interrupting)
-    monkeypatch.setattr(gflow.blocks.math.Gain, "kernel", lambda self, p: None)  # so that the method runs
+    monkeypatch.setattr(gflow.blocks.math.Gain, "kernel", lambda self, p, w=None: None)  # so that the method runs

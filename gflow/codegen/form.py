@@ -1,0 +1,172 @@
+"""The expression form of block kernels: straight-line assignments in a checked subset of Python.
+
+A kernel statement assigns one expression to one name. Its names: `t` (time), `u0, u1, ...`
+(inputs), `x0, ...` (the block's state), `y0, ...` (outputs, assigned by the output
+statements), `dx0, ...` (derivatives, assigned by the derivative statements), `w0, ...`
+(temporaries), `m0, ...` (modes held over the step), `nm0, ...` (the modes from here on,
+assigned by the modes statements), `INF`, `NAN`, and `LA[k]` (a batch's per-variant value k).
+Its expressions are typed numbers or truth values:
+
+- numbers: literals, names, `+ - *` of numbers, `/` by a non-zero literal, unary minus,
+  `a if c else b` (c a truth value, or a mode name: true when not 0), and the calls of
+  FUNCTIONS (sin, cos, abs);
+- truth values: one comparison of two numbers (`a < b`; no chains), `==`/`!=` of two truth
+  values (an exclusive or), `and`/`or` of truth values, `not`.
+
+Nothing else (no `**`, no division by a signal, no other call): every construct has one meaning
+on floats, on numpy arrays and in C, and none raises on floats where numpy returns inf or nan.
+NaN propagates as IEEE comparisons say (false): write `a if a > b else b` in the order that
+keeps a NaN input.
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+from dataclasses import dataclass
+from functools import lru_cache
+
+NAME = re.compile(r"\b(dx|nm|u|x|y|w|m)(\d+)\b")
+CONSTANTS = ("INF", "NAN")
+FUNCTIONS = ("sin", "cos", "abs")
+TABLE = "LA"  # a batch's per-variant values: LA[k]
+_KERNEL_NAME = re.compile(r"(dx|nm|u|x|y|w|m)\d+|t")
+_ARITH = (ast.Add, ast.Sub, ast.Mult, ast.Div)
+_COMPARE = (ast.Lt, ast.LtE, ast.Gt, ast.GtE, ast.Eq, ast.NotEq)
+
+
+@dataclass(frozen=True)
+class Kernel:
+    """A block's statements: its outputs, for continuous blocks its derivatives, and its modes."""
+
+    output: tuple[str, ...] = ()
+    derivative: tuple[str, ...] = ()
+    modes: tuple[str, ...] = ()  # blocks with modes: nm0.. from u, x (as Block.modes)
+
+    def statements(self) -> tuple[str, ...]:
+        return self.output + self.derivative + self.modes
+
+
+class NotScalar(Exception):
+    """A parameter is not one number (a batch of variants): the block runs through its methods."""
+
+
+class FormError(ValueError):
+    """A kernel statement outside the expression form; the message names the construct."""
+
+
+@lru_cache(maxsize=4096)
+def parse(line: str) -> ast.Assign:
+    """The checked statement `name = expression` (FormError says what is outside the form)."""
+    try:
+        tree = ast.parse(line, mode="exec")
+    except SyntaxError as e:
+        raise FormError(f"kernel statement {line!r} is not Python: {e.msg}") from None
+    if len(tree.body) != 1 or not isinstance(tree.body[0], ast.Assign):
+        raise FormError(f"kernel statement {line!r} is not one assignment")
+    stmt = tree.body[0]
+    if len(stmt.targets) != 1 or not isinstance(stmt.targets[0], ast.Name) \
+            or not _KERNEL_NAME.fullmatch(stmt.targets[0].id) or stmt.targets[0].id == "t":
+        raise FormError(f"kernel statement {line!r} must assign one kernel name (y0, dx0, w0, nm0, ...)")
+    if _kind(stmt.value, line) != "number":
+        raise FormError(f"kernel statement {line!r} assigns a truth value: write `1.0 if ... else 0.0`")
+    return stmt
+
+
+def _kind(node: ast.AST, line: str) -> str:
+    """'number' or 'truth' for an expression of the form; FormError for anything else."""
+    def bad(what: str):
+        raise FormError(f"kernel statement {line!r}: {what} ({ast.unparse(node)!r}) is outside the kernel form")
+
+    if isinstance(node, ast.Constant):
+        if isinstance(node.value, bool):
+            return "truth"
+        if isinstance(node.value, (int, float)):
+            return "number"
+        bad("a constant that is not a number")
+    if isinstance(node, ast.Name):
+        if _KERNEL_NAME.fullmatch(node.id) or node.id in CONSTANTS:
+            return "number"
+        bad(f"the name {node.id!r}")
+    if isinstance(node, ast.Subscript):
+        if isinstance(node.value, ast.Name) and node.value.id == TABLE and isinstance(node.slice, ast.Constant) \
+                and type(node.slice.value) is int:
+            return "number"
+        bad("a subscript other than LA[k]")
+    if isinstance(node, ast.BinOp):
+        if not isinstance(node.op, _ARITH):
+            bad("an operator other than + - * /")
+        if isinstance(node.op, ast.Div) and not (isinstance(node.right, ast.Constant)
+                                                 and isinstance(node.right.value, (int, float))
+                                                 and node.right.value != 0):
+            bad("a division by something other than a non-zero literal")
+        _number(node.left, line)
+        _number(node.right, line)
+        return "number"
+    if isinstance(node, ast.UnaryOp):
+        if isinstance(node.op, ast.Not):
+            _truth(node.operand, line)
+            return "truth"
+        if isinstance(node.op, (ast.USub, ast.UAdd)):
+            _number(node.operand, line)
+            return "number"
+        bad("the operator ~")
+    if isinstance(node, ast.IfExp):
+        if not (isinstance(node.test, ast.Name) and node.test.id.startswith("m")):
+            _truth(node.test, line)
+        _number(node.body, line)
+        _number(node.orelse, line)
+        return "number"
+    if isinstance(node, ast.Compare):
+        if len(node.ops) != 1 or not isinstance(node.ops[0], _COMPARE):
+            bad("a chained comparison")
+        left, right = _kind(node.left, line), _kind(node.comparators[0], line)
+        if left != right or (left == "truth" and not isinstance(node.ops[0], (ast.Eq, ast.NotEq))):
+            bad("a comparison of a number with a truth value, or an ordering of truth values")
+        return "truth"
+    if isinstance(node, ast.BoolOp):
+        for v in node.values:
+            _truth(v, line)
+        return "truth"
+    if isinstance(node, ast.Call):
+        if not (isinstance(node.func, ast.Name) and node.func.id in FUNCTIONS) or node.keywords \
+                or len(node.args) != 1:
+            bad("a call other than sin(a), cos(a), abs(a)")
+        _number(node.args[0], line)
+        return "number"
+    bad("an expression")
+
+
+def _number(node: ast.AST, line: str) -> None:
+    if _kind(node, line) != "number":
+        raise FormError(f"kernel statement {line!r}: {ast.unparse(node)!r} is a truth value where a number is "
+                        "needed (write `1.0 if ... else 0.0`)")
+
+
+def _truth(node: ast.AST, line: str) -> None:
+    if _kind(node, line) != "truth":
+        raise FormError(f"kernel statement {line!r}: {ast.unparse(node)!r} is a number where a truth value is "
+                        "needed (compare it: `... != 0.0`)")
+
+
+def check(kernel: Kernel) -> Kernel:
+    """The kernel, every statement of it checked (FormError on the first outside the form)."""
+    for line in kernel.statements():
+        parse(line)
+    return kernel
+
+
+def names_read(lines) -> set[str]:
+    """The kernel names the statements read or assign (u0, x1, m0, ...)."""
+    return {m.group(0) for line in lines for m in NAME.finditer(line)}
+
+
+def rename(line: str, names: dict[str, str]) -> str:
+    """The statement's text with its kernel names replaced (names maps 'u0' -> 's3', ...)."""
+    def sub(m: re.Match) -> str:
+        key = m.group(0)
+        try:
+            return names[key]
+        except KeyError:
+            raise ValueError(f"kernel statement uses '{key}', which this block does not have: {line!r}") from None
+    return NAME.sub(sub, line)
