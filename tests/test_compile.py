@@ -157,17 +157,13 @@ def test_no_float_step_where_it_does_not_apply():
     assert batch.float_step(SOLVERS["rk45"], 1e-6, 1e-9) is None                  # a batch keeps arrays
 
 
-def test_a_batch_fuses_the_kernels_that_compute_on_arrays_as_they_stand():
-    """A sweep of the PID's gains: the step source (a conditional on t only), the sum, the beam's
-    transfer function and the PID, its swept kp as LA[0] (one value per variant), are fused into
-    the batch's functions as arithmetic on rows of arrays; the saturation (a conditional on its
-    input) is called (tests/test_batch.py checks that batched runs equal the variants alone)."""
+def test_a_batch_fuses_every_kernel_in_its_numpy_rendering():
+    """A sweep of the PID's gains: the step source, the sum, the beam's transfer function, the
+    saturation and the PID, its swept kp as LA[0] (one value per variant), are fused into the
+    batch's functions in their numpy rendering, on rows of arrays: the saturation's conditional
+    as one clip() (tests/test_batch.py checks that batched runs equal the variants alone)."""
     from gflow.batch import declared_values, make_batch, prepare_variant, resolve_targets
-    from gflow.compile import array_safe
     m = gflow.load(MAGLEV)
-    info = {a.info.name: a.info for a in m.plan.checked.atoms}
-    safe = {n: array_safe(info[n].block.kernel(info[n].params)) for n in ("ref", "err", "beam", "sat", "pid")}
-    assert safe == {"ref": True, "err": True, "beam": True, "sat": False, "pid": True}
     keys = ["pid.kp", "pid.kd"]
     targets = resolve_targets(m.checked, keys)
     base = {t.atom: declared_values(m.checked, t.atom) for t in targets}
@@ -176,8 +172,90 @@ def test_a_batch_fuses_the_kernels_that_compute_on_arrays_as_they_stand():
     batch, plan = make_batch(m.checked, group)
     idx = {a.info.name: i for i, a in enumerate(plan.checked.atoms)}
     rhs = batch.source["rhs"]
-    for name in ("ref", "err", "beam", "pid"):
+    for name in ("ref", "err", "beam", "sat", "pid"):
         assert f"# K{idx[name]} " in rhs, name
-    assert f"O{idx['sat']}(" in rhs and "LA[0] * " in batch.source["init"]
-    np.testing.assert_array_equal(batch._namespace["LA"][0], [3.0, 6.55, 9.0])
+    assert not any(f"{f}{i}(" in rhs for f in "OD" for i in idx.values()), rhs
+    assert f"= clip(s{plan.signal_index[(idx['pid'], 0)]}, -12.0, 12.0)" in rhs
+    assert "LA[0] * " in batch.source["init"]
+    np.testing.assert_array_equal(batch.namespace["LA"][0], [3.0, 6.55, 9.0])
     assert "= x\n" in rhs  # the kernels read the state's rows
+
+
+def test_a_batch_of_a_clamping_pid_fuses_its_modes(tmp_path):
+    """A limited PID's clamp is a mode: in a batch its modes statements run on rows, compared as one
+    (any_ne), and the batch's mode update equals each variant's own."""
+    from gflow.batch import declared_values, make_batch, prepare_variant, resolve_targets
+    m = gflow.load(MAGLEV, set={"pid.lower": -1.0, "pid.upper": 1.0})
+    targets = resolve_targets(m.checked, ["pid.ki"])
+    base = {t.atom: declared_values(m.checked, t.atom) for t in targets}
+    group = [prepare_variant(m.checked, targets, k, {"pid.ki": ki}, base, m.settings.stop)
+             for k, ki in enumerate((50.0, 149.36, 300.0))]
+    batch, plan = make_batch(m.checked, group)
+    assert "any_ne((nm0, ), M[0:1])" in batch.source["mode_update"] and "MU" not in batch.source["mode_update"]
+    rng = np.random.default_rng(4)
+    x = batch.reset() + 5.0 * rng.standard_normal((plan.n_x, 3))
+    batch.mode_update(0.3, x)
+    for k, pv in enumerate(group):
+        one = compile_plan(plan, params={i: info.params for i, info in pv.infos.items()})
+        one.reset()
+        one.mode_update(0.3, x[:, k].copy())
+        np.testing.assert_array_equal(one.M, batch.M[:, k])
+        np.testing.assert_allclose(one.rhs(0.3, x[:, k].copy()), batch.rhs(0.3, x)[:, k], rtol=1e-13, atol=1e-12)
+
+
+def test_the_line_table_names_each_blocks_lines():
+    """Every generated line that computes for a block is in its function's line table as (block, role);
+    the engine's own lines (the state unpacked, the return) are not."""
+    m = gflow.load(MAGLEV)
+    system = m.system
+    idx = {a.info.name: i for i, a in enumerate(m.plan.checked.atoms)}
+    lines = system.source["rhs"].splitlines()
+    table = system.origins["rhs"]
+    for n, text in enumerate(lines, start=1):
+        found = system.origin("rhs", n)
+        if "# K" in text:
+            i, role = text.rsplit("# K", 1)[1].split()
+            assert found == (int(i), role), (n, text)
+        else:
+            assert found is None, (n, text)
+    assert (idx["sat"], "output") in table.values() and (idx["beam"], "derivative") in table.values()
+    assert system.origin("no_such_function", 3) is None
+
+
+def test_a_called_block_is_in_the_line_table_with_its_role(tmp_path):
+    """A block without kernel is one call per role: its line is listed as (block, output) or (block, derivative)."""
+    p = tmp_path / "called.yaml"
+    p.write_text("""\
+gflow: 1
+simulation: {stop: 0.1, solver: rk4, step: 0.01}
+blocks:
+  c: {type: constant, value: -0.5}
+  f: {type: math_function, function: exp}
+  i: {type: integrator}
+wires:
+  - c -> f
+  - f -> i
+""")
+    system = compile_plan(gflow.load(str(p)).plan, fused=False)
+    roles = {system.origin("rhs", n): text.strip() for n, text in enumerate(system.source["rhs"].splitlines(), 1)}
+    assert roles[(1, "output")] == "s1 = O1(t, None, (s0, ), P1)"
+    assert roles[(2, "derivative")].startswith("d0 = s1")  # the integrator's kernel, dx0 = u0, on rows
+
+
+def test_compiled_system_is_built_by_keyword_from_the_generator():
+    """compile_plan's result is a dataclass whose functions the Generator wrote, one method each."""
+    import dataclasses
+
+    from gflow.compile import CompiledSystem, Generator
+    m = gflow.load(os.path.join(ROOT, "diagrams", "discrete_pid_motor.yaml"))  # sampled: hit functions too
+    system = m.system
+    assert dataclasses.is_dataclass(CompiledSystem) and isinstance(system.generator, Generator)
+    for name in ("rhs", "signals", "init", "major_update"):
+        code, table = getattr(system.generator, name)()
+        assert code == system.source[name] and table == system.origins[name]
+    rates = frozenset(m.plan.rates)
+    system.hit(rates)
+    name, code, table = system.generator.hit(rates)
+    assert code == system.source[name] and table == system.origins[name]
+    assert any(role == "update" for _, role in table.values())  # the sampled PID's update, a method call
+
