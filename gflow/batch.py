@@ -34,13 +34,13 @@ from typing import Any
 
 import numpy as np
 
-from .block import BlockInfo, Params, convert_params, instantiate
+from .block import BlockInfo, Params
 from .check import CheckedDiagram
 from .compile import CompiledSystem, compile_plan
 from .errors import GflowError, UsageError, did_you_mean
-from .params import (COMPLEX_VECTOR, FLOAT, INT, MATRIX, OPT_FLOAT, OPT_INT, OPT_MATRIX, OPT_VECTOR, VECTOR,
-                     ParamTypeError)
+from .params import COMPLEX_VECTOR, FLOAT, INT, MATRIX, OPT_FLOAT, OPT_INT, OPT_MATRIX, OPT_VECTOR, VECTOR
 from .plan import build_plan
+from .resolve import resolve_block, resolve_spec
 from .results import Result
 from .settings import SimSettings
 from .simulate import simulate
@@ -78,8 +78,7 @@ _KEY = re.compile(r"(?P<block>[^\s\[\]=]+)\.(?P<param>[A-Za-z_]\w*)"
 def declared_values(checked: CheckedDiagram, atom: int) -> dict[str, Any]:
     """A block's declared parameters, converted from its entry as the checker did (before prepare)."""
     a = checked.atoms[atom]
-    params, _ = convert_params(type(a.info.block), {k: v.value for k, v in a.spec.params.items()})
-    return params.as_dict()
+    return resolve_spec(a.spec, type(a.info.block), upto="convert").params.as_dict()
 
 
 def resolve_targets(checked: CheckedDiagram, keys) -> list[Target]:
@@ -169,38 +168,35 @@ class Prepared:
 
 def prepare_variant(checked: CheckedDiagram, targets: list[Target], index: int, values: dict,
                     base: dict[int, dict], stop: float) -> Prepared:
-    """Set the variant's values, check and prepare its swept blocks as `gflow check` would."""
+    """Set the variant's values, check and prepare its swept blocks as `gflow check` would (gflow.resolve)."""
     pv = Prepared(index, values)
-    raw: dict[int, dict] = {}
+    written: dict[int, dict] = {}   # atom -> parameter -> raw value (a whole parameter swept)
+    edited: dict[int, dict] = {}    # atom -> parameter -> converted value (the base, elements set)
     for tg in targets:
-        params = raw.setdefault(tg.atom, dict(base[tg.atom]))
-        decl = type(checked.atoms[tg.atom].info.block).param(tg.param)
         v = values[tg.key]
+        if tg.index is None:
+            written.setdefault(tg.atom, {})[tg.param] = v
+            continue
+        params = edited.setdefault(tg.atom, {})
         try:
-            if tg.index is None:
-                params[tg.param] = decl.convert(v)
-            else:
-                arr = np.array(params[tg.param], dtype=float)  # a copy: the base stays as it is
-                arr[tg.index] = v
-                decl.check(arr)
-                params[tg.param] = arr
-        except (ParamTypeError, TypeError, ValueError) as e:
+            arr = np.array(params.get(tg.param, base[tg.atom][tg.param]), dtype=float)  # a copy: the base stays
+            arr[tg.index] = v
+        except (TypeError, ValueError) as e:
             pv.error = f"bad value for '{tg.param}' on block '{tg.block}': {tg.key} = {v!r}: {e}"
             return pv
-    for i, params in raw.items():
+        params[tg.param] = arr
+    for i in dict.fromkeys([tg.atom for tg in targets]):
         atom = checked.atoms[i]
         cls = type(atom.info.block)
         name = atom.info.name
-        p = Params(**params)
-        problems = list(cls().validate(p))
-        if problems:
-            pv.error = "; ".join(f"block '{name}' ({cls.type_name}): {what} (fix: {fix})" for _, what, fix in problems)
+        raw = written.get(i, {})
+        fixed = {k: v for k, v in {**base[i], **edited.get(i, {})}.items() if k not in raw}
+        res = resolve_block(cls, raw, name=name, checked=fixed)
+        if not res.ok:
+            pv.error = _variant_error(res.problems, [tg for tg in targets if tg.atom == i], values,
+                                      f"block '{name}' ({cls.type_name})")
             return pv
-        try:
-            info = instantiate(name, cls, p)
-        except Exception as e:  # noqa: BLE001 - values its checks let through: an error row, not a crash
-            pv.error = f"block '{name}' ({cls.type_name}) cannot be prepared: {type(e).__name__}: {e}"
-            return pv
+        info = res.info
         if ([q.name for q in info.inputs], [q.name for q in info.outputs]) != \
                 ([q.name for q in atom.info.inputs], [q.name for q in atom.info.outputs]):
             pv.error = (f"block '{name}' ({cls.type_name}): these values change its ports; a sweep "
@@ -209,6 +205,18 @@ def prepare_variant(checked: CheckedDiagram, targets: list[Target], index: int, 
         pv.infos[i] = info
     pv.key = tuple(_structure(i, info, stop) for i, info in sorted(pv.infos.items()))
     return pv
+
+
+def _variant_error(problems, targets: list[Target], values: dict, block: str) -> str:
+    """Why a variant's block does not resolve: a bad value names the swept key that gave it."""
+    out = []
+    for pr in problems:
+        tg = next((t for t in targets if t.param == pr.param), None) if pr.stage == "convert" else None
+        if tg is not None:
+            out.append(f"bad value for '{tg.param}' on block '{tg.block}': {tg.key} = {values[tg.key]!r}: {pr.what}")
+        else:
+            out.append(f"{block}{' ' if pr.stage == 'prepare' else ': '}{pr.text()}")
+    return "; ".join(out)
 
 
 def _structure(i: int, info: BlockInfo, stop: float) -> tuple:
