@@ -1,9 +1,9 @@
 """YAML -> Diagram model, keeping the source position of every key and value; includes subsystems.
 
 Safe loading only: the file is composed into YAML nodes (gflow.yamlnodes: libyaml's parser
-where present, within the limits of docs/format.md) and each scalar constructed by PyYAML's
-SafeConstructor; nothing in a diagram is ever evaluated as code. Structural mistakes (E1xx)
-are collected in a DiagnosticSink; semantic checks live in check.py.
+where present, within the limits of docs/format.md) and each value constructed by PyYAML's
+SafeConstructor (gflow.yamlvalues); nothing in a diagram is ever evaluated as code.
+Structural mistakes (E1xx) are collected in a DiagnosticSink; semantic checks live in check.py.
 """
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ from .errors import NOWHERE, DiagnosticSink, Pos, closest, did_you_mean
 from .model import BlockSpec, Diagram, PortRef, Value, Wire
 from .sourcefile import SourceFileError, check_printable, decode_utf8, quote, read_bytes
 from .yamlnodes import DiagramLoader, LimitError, compose  # noqa: F401 - DiagramLoader: --set reads values as files do
+from .yamlvalues import MERGE_TAG, SAFE_TAGS  # noqa: F401 - re-exported
+from .yamlvalues import INVALID, NodeReader, node_kind, pos_of
 
 FORMAT_VERSION = 1
 TOP_KEYS = ("gflow", "name", "description", "doc", "simulation", "blocks", "wires", "log", "units", "devices",
@@ -29,18 +31,6 @@ ARROW_TYPO_RE = re.compile(r"\s*(=>|-+>+|=+>+|\u2192|>)\s*")  # =>, -->, ->>, an
 # a wire end: block or block.port; a logged signal may name a block inside subsystems (ctrl/pid.y)
 REF_RE = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(\.([A-Za-z_][A-Za-z0-9_]*))?")
 LOG_REF_RE = re.compile(r"([A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*)(\.([A-Za-z_][A-Za-z0-9_]*))?")
-MERGE_TAG = "tag:yaml.org,2002:merge"
-SAFE_TAGS = frozenset(yaml.SafeLoader.yaml_constructors) - {None} | {MERGE_TAG}
-
-
-class _Invalid:
-    """The value of a node that could not be read (already reported): checks skip it."""
-
-    def __repr__(self) -> str:
-        return "INVALID"
-
-
-INVALID = _Invalid()
 
 
 @dataclass
@@ -50,153 +40,7 @@ class Entry(Value):
     key_pos: Pos = NOWHERE
 
 
-def pos_of(node, path: str) -> Pos:
-    m = node.start_mark
-    return Pos(path, m.line + 1, m.column + 1)
-
-
-def _show_tag(tag: str) -> str:
-    return "!!" + tag[len("tag:yaml.org,2002:"):] if tag.startswith("tag:yaml.org,2002:") else tag
-
-
-class _Reader:
-    """Turns composed YAML nodes into plain values, remembering positions."""
-
-    def __init__(self, text: str, path: str, sink: DiagnosticSink):
-        self.text, self.path, self.sink = text, path, sink
-        self.loader = None
-        self.bulk: dict[int, list] = {}  # ids of long number lists read in bulk -> their values
-        self.invalid: set[int] = set()  # ids of nodes already reported as unreadable
-        self._holds_invalid: dict[int, bool] = {}
-
-    def root(self):
-        try:
-            node, self.bulk, self.loader = compose(self.text)
-        except LimitError as e:
-            self.sink.error(Pos(self.path, e.mark.line + 1, e.mark.column + 1), e.code, e.what, why=e.why, fix=e.fix)
-            return None
-        except yaml.MarkedYAMLError as e:
-            mark = e.problem_mark or e.context_mark
-            pos = Pos(self.path, mark.line + 1, mark.column + 1) if mark else Pos(self.path)
-            what = (e.problem or "invalid YAML").strip()
-            ctx = (e.context or "").strip()
-            cm = e.context_mark
-            if ctx and cm is not None and e.problem_mark is not None and cm.line != e.problem_mark.line:
-                ctx += f" that starts at line {cm.line + 1}, column {cm.column + 1}"
-            self.sink.error(pos, "E100", f"YAML syntax error: {what}",
-                            why=f"the file is not valid YAML ({ctx})" if ctx else "the file is not valid YAML",
-                            fix="check indentation (spaces, not tabs), colons after keys and matching brackets/quotes")
-            return None
-        except yaml.YAMLError as e:
-            self.sink.error(Pos(self.path), "E100", f"YAML error: {quote(str(e))}",
-                            fix="save the file as UTF-8 text in YAML")
-            return None
-        if node is not None:
-            self._refuse_unsafe_tags(node, set())
-        return node
-
-    def _refuse_unsafe_tags(self, node, seen: set[int]) -> None:
-        """Report every tag safe loading cannot build (!!python/object, custom tags): never executed."""
-        if id(node) in seen:  # an alias: the same node again
-            return
-        seen.add(id(node))
-        if node.tag not in SAFE_TAGS:
-            self.sink.error(pos_of(node, self.path), "E100", f"the YAML tag '{_show_tag(node.tag)}' is not allowed",
-                            why="diagrams are read with safe loading: tags that build Python objects or run code "
-                                "are refused, nothing in a diagram is executed",
-                            fix="remove the tag and write a plain value")
-            # its value is unusable, but a tagged mapping or list is still read as a structure
-            # (a block entry, the wires) so that the mistakes inside it are reported too
-            self.invalid.add(id(node))
-            if isinstance(node, yaml.MappingNode):
-                node.tag = "tag:yaml.org,2002:map"
-            elif isinstance(node, yaml.SequenceNode):
-                node.tag = "tag:yaml.org,2002:seq"
-        if isinstance(node, yaml.MappingNode):
-            for k, v in node.value:
-                self._refuse_unsafe_tags(k, seen)
-                self._refuse_unsafe_tags(v, seen)
-        elif isinstance(node, yaml.SequenceNode):
-            for v in node.value:
-                self._refuse_unsafe_tags(v, seen)
-
-    def value(self, node):
-        """The plain value of a node; INVALID when it cannot be built (reported once)."""
-        if id(node) in self.invalid or self._contains_invalid(node):
-            return INVALID
-        try:
-            return self.loader.construct_object(node, deep=True)
-        except yaml.MarkedYAMLError as e:
-            self.sink.error(pos_of(node, self.path), "E100", f"cannot read this value: {e.problem or e.context}",
-                            fix="write a plain number, text or list")
-            self._mark_invalid(node)
-            return INVALID
-        except (yaml.YAMLError, ValueError, TypeError) as e:  # e.g. a timestamp out of range
-            self.sink.error(pos_of(node, self.path), "E100", f"cannot read this value: {quote(str(e))}",
-                            fix="write a plain number, text or list")
-            self._mark_invalid(node)
-            return INVALID
-
-    def _mark_invalid(self, node) -> None:
-        self.invalid.add(id(node))
-        self._holds_invalid.clear()
-
-    def _contains_invalid(self, node) -> bool:
-        """Whether an invalid node is inside node; each node answered once (aliases share nodes)."""
-        if not self.invalid or isinstance(node, yaml.ScalarNode):
-            return False
-        known = self._holds_invalid.get(id(node))
-        if known is None:
-            kids = [c for kv in node.value for c in kv] if isinstance(node, yaml.MappingNode) else node.value
-            known = any(id(c) in self.invalid or self._contains_invalid(c) for c in kids)
-            self._holds_invalid[id(node)] = known
-        return known
-
-    def mapping(self, node, what: str) -> list[tuple[str, object, object]] | None:
-        """[(key, key_node, value_node)] of a mapping node, reporting duplicates and non-text keys."""
-        if not isinstance(node, yaml.MappingNode):
-            self.sink.error(pos_of(node, self.path), "E101", f"{what} must be a mapping (key: value lines)",
-                            why=f"found {_node_kind(node)}",
-                            fix=f"write {what} as indented 'key: value' lines")
-            return None
-        seen: dict[str, Pos] = {}
-        out = []
-        merged: dict[str, tuple[object, object]] = {}
-        for knode, vnode in node.value:
-            if not isinstance(knode, yaml.ScalarNode):
-                self.sink.error(pos_of(knode, self.path), "E101", f"a key in {what} must be a name",
-                                why=f"found {_node_kind(knode)} as a key", fix="write 'name: value'")
-                continue
-            if knode.tag == MERGE_TAG:  # '<<: *base': the entries of base, unless given here
-                for mk, mkn, mvn in self._merged(vnode, what):
-                    merged.setdefault(mk, (mkn, mvn))
-                continue
-            key = str(self.value(knode))
-            if key in seen:
-                self.sink.error(pos_of(knode, self.path), "E108", f"duplicate key '{key}' in {what}",
-                                why=f"'{key}' is already defined at line {seen[key].line}",
-                                fix="give each entry its own name, or remove one of them")
-                continue
-            seen[key] = pos_of(knode, self.path)
-            out.append((key, knode, vnode))
-        out = [(k, kn, vn) for k, (kn, vn) in merged.items() if k not in seen] + out
-        return out
-
-    def _merged(self, vnode, what: str):
-        """The entries a merge key brings in: one mapping or a list of them (earlier ones win)."""
-        nodes = vnode.value if isinstance(vnode, yaml.SequenceNode) else [vnode]
-        out = []
-        for m in nodes:
-            if not isinstance(m, yaml.MappingNode):
-                self.sink.error(pos_of(m, self.path), "E101", f"'<<' in {what} must name a mapping (<<: *base)",
-                                why=f"found {_node_kind(m)}", fix="merge a mapping defined with an anchor: "
-                                "'base: &b {...}', then '<<: *b'")
-                continue
-            out.extend(self.mapping(m, what) or ())
-        return out
-
-
-def _text(r: _Reader, node, what: str, structure: bool = False) -> str:
+def _text(r: NodeReader, node, what: str, structure: bool = False) -> str:
     """The text of a name, description or doc; a doc may be a list or mapping too (shown shortened),
     a name or description not ('' after reporting it)."""
     v = r.value(node)
@@ -205,18 +49,10 @@ def _text(r: _Reader, node, what: str, structure: bool = False) -> str:
     if isinstance(v, (list, dict)) and structure:
         return reprlib.repr(v)  # bounded, whatever its aliases repeat
     if isinstance(v, (list, dict)):
-        r.sink.error(pos_of(node, r.path), "E101", f"{what} must be text", why=f"found {_node_kind(node)}",
+        r.sink.error(pos_of(node, r.path), "E101", f"{what} must be text", why=f"found {node_kind(node)}",
                      fix="write it on one line, or quote it")
         return ""
     return "" if v is None else str(v)
-
-
-def _node_kind(node) -> str:
-    if isinstance(node, yaml.MappingNode):
-        return "a mapping"
-    if isinstance(node, yaml.SequenceNode):
-        return "a list"
-    return f"the value '{quote(node.value)}'" if node.value != "" else "nothing"
 
 
 def load_diagram(path: str, sink: DiagnosticSink | None = None, *, _stack: tuple[str, ...] = ()) -> Diagram:
@@ -261,7 +97,7 @@ def load_diagram_text(text: str, path: str = "<diagram>", sink: DiagnosticSink |
 
 
 def _parse(text: str, path: str, d: Diagram, sink: DiagnosticSink, stack: tuple[str, ...]) -> None:
-    r = _Reader(text, path, sink)
+    r = NodeReader(text, path, sink)
     root = r.root()
     if root is None:
         if not sink.has_errors:
@@ -331,7 +167,7 @@ def _parse(text: str, path: str, d: Diagram, sink: DiagnosticSink, stack: tuple[
             d.devices[name] = {k: Value(r.value(v), pos_of(v, path)) for k, _, v in fields or ()}
 
 
-def _parse_block(r: _Reader, name: str, kn, vn, sink: DiagnosticSink, stack, *, what: str) -> BlockSpec | None:
+def _parse_block(r: NodeReader, name: str, kn, vn, sink: DiagnosticSink, stack, *, what: str) -> BlockSpec | None:
     path = r.path
     spec = BlockSpec(name=name, type="", pos=pos_of(kn, path))
     fields = r.mapping(vn, what)
@@ -344,7 +180,7 @@ def _parse_block(r: _Reader, name: str, kn, vn, sink: DiagnosticSink, stack, *, 
             if v is INVALID or not isinstance(v, str) or not v:
                 if v is not INVALID:
                     sink.error(spec.type_pos, "E102", f"the type of block '{name}' must be a block type name",
-                               why=f"found {_node_kind(fvn)}", fix="write e.g. 'type: gain' (see 'gflow blocks')")
+                               why=f"found {node_kind(fvn)}", fix="write e.g. 'type: gain' (see 'gflow blocks')")
                 spec.type = ""
                 return spec  # reported; the checker skips a block without a type
             spec.type = v
@@ -400,7 +236,7 @@ def _resolve_subsystem(spec: BlockSpec, sink: DiagnosticSink, stack, path: str) 
         _parse(text, target, spec.subsystem, sink, stack + (real,))
 
 
-def _parse_blocks(r: _Reader, node, d: Diagram, sink: DiagnosticSink, stack) -> None:
+def _parse_blocks(r: NodeReader, node, d: Diagram, sink: DiagnosticSink, stack) -> None:
     items = r.mapping(node, "'blocks'")
     for name, kn, vn in items or ():
         if not NAME_RE.fullmatch(name):
@@ -427,7 +263,7 @@ def _parse_ref(text: str, pos: Pos, sink: DiagnosticSink, what: str, pattern=REF
     return PortRef(block, port or None, pos)
 
 
-def _parse_wires(r: _Reader, node, d: Diagram, sink: DiagnosticSink) -> None:
+def _parse_wires(r: NodeReader, node, d: Diagram, sink: DiagnosticSink) -> None:
     path = r.path
     if not isinstance(node, yaml.SequenceNode) or id(node) in r.bulk:  # a long list of numbers, read in bulk
         sink.error(pos_of(node, path), "E101", "'wires' must be a list of wires",
@@ -441,7 +277,7 @@ def _parse_wires(r: _Reader, node, d: Diagram, sink: DiagnosticSink) -> None:
             continue
         if not isinstance(item, yaml.ScalarNode) or not isinstance(v, str):
             sink.error(p, "E111", "a wire must be written 'src.port -> dst.port'",
-                       why=f"found {_node_kind(item)}", fix="write it as '- src.port -> dst.port'; "
+                       why=f"found {node_kind(item)}", fix="write it as '- src.port -> dst.port'; "
                        "quote it if it contains ':' or '#'")
             continue
         text = item.value
@@ -480,7 +316,7 @@ def _parse_wires(r: _Reader, node, d: Diagram, sink: DiagnosticSink) -> None:
                 d.wires.append(Wire(src, dst, p, text))
 
 
-def _parse_log(r: _Reader, node, sink: DiagnosticSink) -> list[PortRef] | None:
+def _parse_log(r: NodeReader, node, sink: DiagnosticSink) -> list[PortRef] | None:
     path = r.path
     if isinstance(node, yaml.ScalarNode):
         v = r.value(node)

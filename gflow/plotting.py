@@ -1,6 +1,6 @@
 """Report figures of runs: logged signals against time, one axes per unit, several runs overlaid.
 
-matplotlib is imported inside the functions (it costs ~0.3 s) and only through its object API
+matplotlib is imported inside the functions (it is slow to import) and only through its object API
 (Figure + the Agg canvas), so no window, no pyplot state and no display are ever needed.
 
 Which signals share an axes: signals with the same unit. A signal's unit comes from, in order,
@@ -137,6 +137,85 @@ def _check_path(path: str) -> str:
     return ext
 
 
+def _checked_labels_and_signals(results: list, signals, labels) -> tuple[list[str], list[str]]:
+    """One label per run and the signals to plot, each one logged by every run."""
+    if labels is None:
+        labels = [r.name or f"run {i + 1}" for i, r in enumerate(results)]
+    labels = list(labels)
+    if len(labels) != len(results):
+        raise ValueError(f"{len(labels)} labels for {len(results)} runs")
+    if signals is None:  # every signal of the first run that all the runs logged
+        signals = [s for s in results[0].names if all(has_signal(r, s) for r in results[1:])]
+    signals = list(signals)
+    if not signals:
+        raise ValueError("nothing to plot: no signals")
+    for r, lb in zip(results, labels):
+        for s in signals:
+            try:
+                signal_values(r, s)
+            except KeyError as e:  # Result's message has the did-you-mean; add which run
+                raise KeyError(f"{lb}: {e.args[0]}") from None
+    return labels, signals
+
+
+def _shared_names(results, columns: list[dict], names: list[str]) -> set[str]:
+    """The columns identical (same times, same values) in every one of several runs."""
+    if len(results) < 2:
+        return set()
+    return {n for n in names
+            if all(len(r.t) == len(results[0].t) and np.array_equal(r.t, results[0].t)
+                   and np.array_equal(c[n], columns[0][n]) for r, c in zip(results[1:], columns[1:]))}
+
+
+def _windows(results, xlim) -> list[slice]:
+    """Per run, the samples within xlim and one either side, so y-limits fit the window."""
+    if xlim is None:
+        return [slice(None)] * len(results)
+    windows = []
+    for r in results:
+        lo = max(int(np.searchsorted(r.t, xlim[0], side="right")) - 1, 0)
+        hi = min(int(np.searchsorted(r.t, xlim[1], side="left")) + 1, len(r.t))
+        windows.append(slice(lo, hi))
+    return windows
+
+
+def _draw_group(ax, group: list[str], shared: set[str], times, columns, labels, unit: str | None) -> None:
+    """One axes: the shared signals once in grey, then each run's own signals."""
+    multi = len(columns) > 1
+    own = [n for n in group if n not in shared]
+    one_signal = len(own) == 1
+    for j, n in enumerate(n for n in group if n in shared):
+        ax.plot(times[0], columns[0][n], color=SHARED_COLOR, linestyle=LINESTYLES[(j + 1) % 4],
+                linewidth=1.2, label=n)
+    for j, n in enumerate(own):
+        for i, (tt, c, lb) in enumerate(zip(times, columns, labels)):
+            if multi:
+                ax.plot(tt, c[n], color=f"C{i % 10}", linestyle=LINESTYLES[j % 4],
+                        label=lb if one_signal else f"{lb}: {n}")
+            else:
+                ax.plot(tt, c[n], color=f"C{j % 10}", label=n)
+    ax.set_ylabel(_ylabel(group, unit))
+    # outside, right of the axes: response curves fill the plot area, so inside, a legend hides one
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+
+
+def _set_time_axis(axes, results, xlim) -> None:
+    axes[-1].set_xlabel("time [s]")
+    if xlim is not None:
+        axes[0].set_xlim(*xlim)
+        return
+    t0 = min(float(r.t[0]) for r in results if len(r.t))
+    t1 = max(float(r.t[-1]) for r in results if len(r.t))
+    if t1 > t0:
+        axes[0].set_xlim(t0, t1)
+
+
+def _save(fig, path: str, ext: str, dpi: int) -> None:
+    """Write the figure without a creation date, so the same figure gives the same file."""
+    meta = {"Date": None} if ext == ".svg" else ({"CreationDate": None} if ext == ".pdf" else None)
+    fig.savefig(path, dpi=dpi, metadata=meta)
+
+
 def plot_runs(results, signals=None, path: str | None = None, *, labels=None, units: dict | None = None,
               title: str | None = None, size: tuple[float, float] | None = None, dpi: int = DPI,
               xlim: tuple[float, float] | None = None):
@@ -154,44 +233,15 @@ def plot_runs(results, signals=None, path: str | None = None, *, labels=None, un
     results = list(results)
     if not results:
         raise ValueError("nothing to plot: no runs")
-    if path is not None:
-        ext = _check_path(path)
-    if labels is None:
-        labels = [r.name or f"run {i + 1}" for i, r in enumerate(results)]
-    labels = list(labels)
-    if len(labels) != len(results):
-        raise ValueError(f"{len(labels)} labels for {len(results)} runs")
-    if signals is None:  # every signal of the first run that all the runs logged
-        signals = [s for s in results[0].names if all(has_signal(r, s) for r in results[1:])]
-    signals = list(signals)
-    if not signals:
-        raise ValueError("nothing to plot: no signals")
-    for r, lb in zip(results, labels):
-        for s in signals:
-            try:
-                signal_values(r, s)
-            except KeyError as e:  # Result's message has the did-you-mean; add which run
-                raise KeyError(f"{lb}: {e.args[0]}") from None
+    ext = _check_path(path) if path is not None else None
+    labels, signals = _checked_labels_and_signals(results, signals, labels)
     units = dict(units or {})
-    multi = len(results) > 1
 
     # columns[run][name] and which names are the same in every run
     columns = [dict(c for s in signals for c in _columns(r, s)) for r in results]
     names = list(columns[0])
-    shared = set()
-    if multi:
-        for n in names:
-            if all(len(r.t) == len(results[0].t) and np.array_equal(r.t, results[0].t)
-                   and np.array_equal(c[n], columns[0][n]) for r, c in zip(results[1:], columns[1:])):
-                shared.add(n)
-    if xlim is not None:  # keep the window's samples (and one either side) so y-limits fit the window
-        windows = []
-        for r in results:
-            lo = max(int(np.searchsorted(r.t, xlim[0], side="right")) - 1, 0)
-            hi = min(int(np.searchsorted(r.t, xlim[1], side="left")) + 1, len(r.t))
-            windows.append(slice(lo, hi))
-    else:
-        windows = [slice(None)] * len(results)
+    shared = _shared_names(results, columns, names)
+    windows = _windows(results, xlim)
     times = [r.t[w] for r, w in zip(results, windows)]
     columns = [{n: v[w] for n, v in c.items()} for c, w in zip(columns, windows)]
     unit_of = {n: _unit_of(n, units, results) for n in names}
@@ -205,34 +255,12 @@ def plot_runs(results, signals=None, path: str | None = None, *, labels=None, un
         FigureCanvasAgg(fig)
         axes = list(np.atleast_1d(fig.subplots(len(groups), 1, sharex=True, squeeze=False)[:, 0]))
         for ax, group in zip(axes, groups):
-            own = [n for n in group if n not in shared]
-            one_signal = len(own) == 1
-            for j, n in enumerate(n for n in group if n in shared):
-                ax.plot(times[0], columns[0][n], color=SHARED_COLOR, linestyle=LINESTYLES[(j + 1) % 4],
-                        linewidth=1.2, label=n)
-            for j, n in enumerate(own):
-                for i, (tt, c, lb) in enumerate(zip(times, columns, labels)):
-                    if multi:
-                        ax.plot(tt, c[n], color=f"C{i % 10}", linestyle=LINESTYLES[j % 4],
-                                label=lb if one_signal else f"{lb}: {n}")
-                    else:
-                        ax.plot(tt, c[n], color=f"C{j % 10}", label=n)
-            ax.set_ylabel(_ylabel(group, unit_of[group[0]]))
-            # outside, right of the axes: response curves fill the plot area, so inside, a legend hides one
-            ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
-        axes[-1].set_xlabel("time [s]")
-        if xlim is not None:
-            axes[0].set_xlim(*xlim)
-        else:
-            t0 = min(float(r.t[0]) for r in results if len(r.t))
-            t1 = max(float(r.t[-1]) for r in results if len(r.t))
-            if t1 > t0:
-                axes[0].set_xlim(t0, t1)
+            _draw_group(ax, group, shared, times, columns, labels, unit_of[group[0]])
+        _set_time_axis(axes, results, xlim)
         if title is None:
-            title = " vs ".join(labels) if multi else labels[0]
+            title = " vs ".join(labels) if len(results) > 1 else labels[0]
         if title:
             fig.suptitle(title)
         if path is not None:
-            meta = {"Date": None} if ext == ".svg" else ({"CreationDate": None} if ext == ".pdf" else None)
-            fig.savefig(path, dpi=dpi, metadata=meta)
+            _save(fig, path, ext, dpi)
     return fig, axes

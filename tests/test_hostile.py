@@ -19,10 +19,11 @@ import gflow
 from gflow import budget, sourcefile, yamlnodes
 from gflow.cli import main
 from gflow.errors import DiagnosticSink, DiagramError
-from gflow.loader import _Reader, load_diagram, load_diagram_text
+from gflow.loader import load_diagram, load_diagram_text
 from gflow.outputs import FIGURE_FORMATS, check_output
 from gflow.errors import UsageError
 from gflow.params import FLOAT, LIMIT, VECTOR, ParamTypeError, to_float
+from gflow.yamlvalues import NodeReader
 
 ROOT = Path(__file__).resolve().parents[1]
 MAGLEV_PID = str(ROOT / "diagrams" / "maglev_pid.yaml")
@@ -170,8 +171,8 @@ def test_an_unsafe_tag_among_aliases_is_looked_for_once_per_node(monkeypatch):
     text, _ = laughs(6, 10)  # 10^6 values, under the limit
     text = text.replace("[lol,", "[!!python/name:os.system lol,")
     calls = []
-    real = _Reader._contains_invalid
-    monkeypatch.setattr(_Reader, "_contains_invalid", lambda self, node: calls.append(1) or real(self, node))
+    real = NodeReader._contains_invalid
+    monkeypatch.setattr(NodeReader, "_contains_invalid", lambda self, node: calls.append(1) or real(self, node))
     found = diags_of_text(text + "blocks: {}\n")
     assert {d.code for d in found} == {"E100"}
     assert len(calls) < 200  # one visit per distinct node (there are about 70), not per expanded value

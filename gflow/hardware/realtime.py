@@ -17,7 +17,7 @@ diagram still computes them, on held inputs, and logs them with t_actual = NaN) 
 at the next deadline; `stop` ends the run. The log is written and flushed as the run goes
 (with --out FILE.csv), one row a tick: the nominal time t, the signals, t_actual (when the
 tick's exchange began, on the run's clock) and lateness (t_actual - t); the file is created
-with the first row, so a run without a tick leaves none.
+with the first row, so a run without a tick leaves none (gflow/hardware/streamed_log.py).
 
 Ctrl-C or SIGTERM is a request: no tick's I/O starts after it (one during the open lets the
 open finish, then runs no tick); a second one stops at once. The first decides the exit.
@@ -30,10 +30,8 @@ before the ports close. Exit status: 0 done, 1 a failure (the message says what,
 
 from __future__ import annotations
 
-import csv
 import gc
 import math
-import os
 import signal
 import sys
 import threading
@@ -43,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gflow.errors import DiagnosticSink, GflowError, SimulationError
+from gflow.hardware.streamed_log import LogWriteError, StreamedLog
 from gflow.hardware.tickstats import TickStats
 from gflow.results import Result
 from gflow.samplegrid import SampleGrid
@@ -60,10 +59,6 @@ EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_TERMINATED = 0, 1, 130, 143
 
 class OverrunError(SimulationError):
     """A tick could not start on time and the overrun policy is `stop`."""
-
-
-class LogWriteError(GflowError, OSError):
-    """The streamed log could not be written (a full disk, a folder gone) while the run went on."""
 
 
 @dataclass
@@ -90,71 +85,6 @@ class RealtimeResult:
         parts.append(self.ticks.summary(self.policy))
         parts.extend(self.devices)
         return "\n".join(parts)
-
-
-class _CsvLog:
-    """The run's CSV, one row a tick, written and flushed as the run goes.
-
-    The file is created with the first row, so a run that logs nothing (a failed open, a
-    Ctrl-C before the first tick) leaves no empty file behind and an earlier file of that
-    name as it was; that it can be written is checked at once, without touching it."""
-
-    def __init__(self, path: str, names: list[str], units: dict | None = None):
-        self.path = path
-        self.names = names
-        self.units = dict(units or {})
-        self.rows = 0
-        self._f = None
-        self._w = None
-        existed = os.path.exists(path)
-        with open(path, "a", newline=""):    # OSError now, not at the first tick
-            pass
-        if not existed:
-            os.remove(path)
-
-    def _header(self, row) -> None:
-        from gflow.results import _with_unit  # the same 'name [unit]' headers as Result.write_csv
-        heads = []
-        for name, v in zip(self.names, row):
-            n = int(np.size(v))
-            heads += [name] if np.ndim(v) == 0 else [f"{name}[{j}]" for j in range(n)]
-        units = {**self.units, "t_actual": "s", "lateness": "s"}
-        self._w.writerow(["t"] + [_with_unit(h, units) for h in heads + ["t_actual", "lateness"]])
-
-    def _failed(self, e: OSError) -> LogWriteError:
-        return LogWriteError(f"cannot write the log '{self.path}': {e.strerror or e} (it holds the first "
-                             f"{self.rows} rows)")
-
-    def write(self, t: float, row, t_actual: float) -> None:
-        values = [t]
-        for v in row:
-            values.extend(np.ravel(np.asarray(v, dtype=float)).tolist())
-        values += [t_actual, t_actual - t]
-        try:
-            if self._f is None:
-                self._f = open(self.path, "w", newline="")
-                self._w = csv.writer(self._f)
-                self._header(row)
-            self._w.writerow([repr(float(v)) for v in values])
-        except OSError as e:
-            raise self._failed(e) from None
-        self.rows += 1
-
-    def flush(self) -> None:
-        if self._f is not None:
-            try:
-                self._f.flush()
-            except OSError as e:
-                raise self._failed(e) from None
-
-    def close(self) -> LogWriteError | None:
-        """Close the file; the error if its last rows could not be written."""
-        if self._f is not None and not self._f.closed:
-            try:
-                self._f.close()
-            except OSError as e:
-                return self._failed(e)
-        return None
 
 
 class _Interrupted(BaseException):
@@ -311,7 +241,7 @@ class RealtimeRun:
         self.sim = sim = Simulation(self.system, self.settings)
         if self.out:
             try:
-                self.log = _CsvLog(self.out, list(self.system.log_names), self._units())
+                self.log = StreamedLog(self.out, list(self.system.log_names), self._units())
             except OSError as e:
                 from gflow.errors import UsageError
                 raise UsageError(f"cannot write '{self.out}': {e.strerror or e}") from None
