@@ -190,8 +190,7 @@ def prepare_variant(checked: CheckedDiagram, targets: list[Target], index: int, 
         cls = type(atom.info.block)
         name = atom.info.name
         raw = written.get(i, {})
-        fixed = {k: v for k, v in {**base[i], **edited.get(i, {})}.items() if k not in raw}
-        res = resolve_block(cls, raw, name=name, checked=fixed)
+        res = resolve_block(cls, raw, name=name, checked=edited.get(i, {}), trusted=base[i])
         if not res.ok:
             pv.error = _variant_error(res.problems, [tg for tg in targets if tg.atom == i], values,
                                       f"block '{name}' ({cls.type_name})")

@@ -415,12 +415,17 @@ def _is_default(decl: Param, v: Any) -> bool:
     return np.shape(v) == np.shape(default) and bool(np.all(np.asarray(v) == np.asarray(default)))
 
 
-def convert_params(cls: type[Block], raw: dict[str, Any]) -> tuple[Params, list[tuple[str, str]]]:
-    """Defaults filled and values converted; returns (params, [(name, problem)])."""
+def convert_params(cls: type[Block], raw: dict[str, Any],
+                   known: dict[str, Any] | None = None) -> tuple[Params, list[tuple[str, str]]]:
+    """Defaults filled and values converted; returns (params, [(name, problem)]). known: values
+    converted and checked before (taken as they are)."""
     values: dict[str, Any] = {}
     problems: list[tuple[str, str]] = []
+    known = known or {}
     for decl in cls.params:
-        if decl.name in raw:
+        if decl.name in known:
+            values[decl.name] = known[decl.name]
+        elif decl.name in raw:
             try:
                 values[decl.name] = decl.convert(raw[decl.name])
             except ParamTypeError as e:

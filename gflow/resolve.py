@@ -100,17 +100,20 @@ def resolve_spec(spec, cls: type[Block], *, name: str = "", overrides: Mapping[s
 
 def resolve_block(cls: type[Block], raw: Mapping[str, Any], *, name: str = "",
                   checked: Mapping[str, Any] | None = None, files: Mapping[str, str] | None = None,
-                  upto: str = "prepare") -> Resolved:
+                  upto: str = "prepare", trusted: Mapping[str, Any] | None = None) -> Resolved:
     """Convert, validate and prepare the parameters of a block of type cls (see the module docstring).
 
-    raw: values as written; checked: values already converted (they win over raw); files: the
-    file each raw value is written in (for relative paths); upto: the last stage to run
-    ('convert', 'validate' or 'prepare'); name: the instance's name in its BlockInfo.
+    raw: values as written; checked: values already converted, to be checked (they win over
+    raw); trusted: values converted and checked before, as a checked diagram holds them (taken
+    as they are: a sweep's variant checks only what it changes); files: the file each raw value
+    is written in (for relative paths); upto: the last stage to run ('convert', 'validate' or
+    'prepare'); name: the instance's name in its BlockInfo.
     """
     if upto not in STAGES:
         raise ValueError(f"upto must be one of {STAGES}, not {upto!r}")
     checked = dict(checked or {})
-    params, found = convert_params(cls, {k: v for k, v in raw.items() if k not in checked})
+    known = {k: v for k, v in (trusted or {}).items() if k not in checked and k not in raw}
+    params, found = convert_params(cls, {k: v for k, v in raw.items() if k not in checked}, known)
     problems = [Problem("convert", k, what) for k, what in found if k not in checked]
     for k, v in checked.items():
         decl = cls.param(k)
@@ -140,6 +143,8 @@ def resolve_block(cls: type[Block], raw: Mapping[str, Any], *, name: str = "",
 
 def _relative_paths(cls: type[Block], params: Params, files: Mapping[str, str]) -> None:
     """A relative `path` parameter is relative to the file that writes it."""
+    if not files:
+        return
     for decl in cls.params:
         kind = getattr(decl.type, "inner", decl.type)
         value = getattr(params, decl.name, None)
