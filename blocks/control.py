@@ -31,17 +31,11 @@ class PID(KernelMethods, Block):
     it further out; `back_calculation` feeds kb (y - v) into the integrator (v the unclipped
     output, kb the tracking gain in 1/s, required; ki/kp is a common choice); `none`
     integrates regardless (to show windup). Without limits the three are the same.
-    In continuous time the clamp is a mode, as in Simulink: decided after every accepted
-    solver step and held over the next one, so the integrator's right-hand side is smooth
-    inside every step. Where the output slides along a limit (the unclipped output held at
-    it while the error changes) the clamp then switches from step to step instead of inside
-    them, and an adaptive solver keeps its step (deciding it at every stage would make it
-    chatter there: tests/blocks/test_control.py). A variable-step solver ends the step in
-    which the clamp switches at the switch (located on the step's dense output), so the
-    integral stops where the output meets the limit; a
-    fixed-step solver switches at the step's end, up to one step late (an integrator
-    overshoot of at most ki e h). Sliding, the clamp is held over the whole step after a
-    flip (the error of that motion is of the order of the step).
+    In continuous time the clamp is a mode, as in Simulink: held over each solver step, so
+    the integrator's right-hand side is smooth inside every step; a variable-step solver ends
+    the step in which it switches at the switch, a fixed-step solver at the step's end (an
+    integrator overshoot of at most ki e h). Where the output slides along a limit the clamp
+    switches from step to step (an error of the order of the step), not inside them.
 
     Inputs: the error u = r - y by default. With `setpoint_weighting: true` the block takes
     the setpoint `r` and the measurement `ym` instead, and acts with the proportional term
