@@ -188,10 +188,13 @@ def node_for(key: str, vis: Visual, in_names: list[str], out_names: list[str]) -
 
 # --- building the graph of one diagram level --------------------------------------------------
 
-def _level_graph(diagram, infos: dict, prefix: str, expand: bool):
-    """(nodes, edges, visuals) of one level; subsystems as blocks or, expanded, as frames."""
+def _level_graph(diagram, infos: dict, prefix: str, expand: bool, target: str = "simulation"):
+    """(nodes, edges, visuals) of one level; subsystems as blocks or, expanded, as frames; under
+    the hardware target a block with a `hardware:` entry is drawn as that entry."""
     nodes, vis, ports = [], {}, {}
     for name, spec in diagram.blocks.items():
+        if target == "hardware" and spec.hardware is not None:
+            spec = spec.hardware
         qual = prefix + name
         if spec.type == "subsystem" and spec.subsystem is not None:
             sub = spec.subsystem
@@ -199,7 +202,7 @@ def _level_graph(diagram, infos: dict, prefix: str, expand: bool):
             outs = [n for n, s in sub.blocks.items() if s.type == "outport"]
             fname = os.path.basename(str(spec.params["diagram"].value)) if "diagram" in spec.params else ""
             if expand:
-                inner_nodes, inner_edges, inner_vis = _level_graph(sub, infos, qual + "/", expand)
+                inner_nodes, inner_edges, inner_vis = _level_graph(sub, infos, qual + "/", expand, target)
                 lay = layout(inner_nodes, inner_edges, top=6.0)
                 v = Visual(name, "subsystem", "frame", inner=(lay, inner_vis), subtitle=fname)
             else:
@@ -235,7 +238,7 @@ def build(path: str, *, expand: bool = False, set: dict | None = None, target: s
     from . import api
     diagram, checked, _ = api.check(path, set=set, target=target)
     infos = {a.info.name: a.info for a in checked.atoms}
-    nodes, edges, vis = _level_graph(diagram, infos, "", expand)
+    nodes, edges, vis = _level_graph(diagram, infos, "", expand, target)
     top = LABEL_H + _title_height(diagram)
     return layout(nodes, edges, top=top), vis, diagram
 

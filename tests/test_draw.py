@@ -222,3 +222,13 @@ def test_cli_draw(tmp_path, capsys):
     assert main(["draw", pid_loop(tmp_path), "-o", str(out)]) == 0
     assert "5 blocks, 5 wires (1 feedback)" in capsys.readouterr().out and out.exists()
     assert main(["draw", pid_loop(tmp_path), "-o", str(tmp_path / "d.gif")]) == 2
+
+
+def test_the_hardware_target_draws_each_blocks_hardware_entry():
+    rig = os.path.join(os.path.dirname(__file__), "..", "diagrams", "maglev_pid_rig.yaml")
+    _, sim, _ = build(rig, target="simulation")
+    _, hw, _ = build(rig, target="hardware", expand=True)
+    assert sim["beam"].rows == [("text", "beam_rig_sim.yaml", False)]
+    assert hw["beam"].subtitle == "beam_rig_nano.yaml"
+    inner = hw["beam"].inner[1]
+    assert {v.type for v in inner.values()} >= {"pwm_out", "analog_in", "hall_calibration"}
