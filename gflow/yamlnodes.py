@@ -77,11 +77,21 @@ def compose(text: str):
     return _compose(text, {})
 
 
+def _too_deep(mark) -> "LimitError":
+    return LimitError(mark, "E142", f"lists and mappings nested more than {MAX_DEPTH} deep",
+                      why=f"gflow reads at most {MAX_DEPTH} levels of nesting (docs/format.md, Limits)",
+                      fix="flatten the value; a diagram needs a few levels")
+
+
 def _compose(text: str, lists: dict):
     loader = (CDiagramLoader or DiagramLoader)(text)
     try:
         root, bulk = _Composer(loader, lists).document()
     except yaml.MarkedYAMLError as e:
+        if "maximum nesting depth" in str(e.problem or ""):
+            # PyYAML from 6.0.5 stops its scanner at a depth of its own, ahead of the composer: the
+            # same limit, met earlier (an unclosed '[[[...' is scanned before a node is composed)
+            raise _too_deep(e.problem_mark) from None
         if loader.__class__ is DiagramLoader or len(text) > PY_MESSAGE_CHARS:
             raise
         py = DiagramLoader(text)  # the pure-Python parser names the character it found: use its words
@@ -174,9 +184,7 @@ class _Composer:
             else:
                 kind = SequenceNode if isinstance(ev, SequenceStartEvent) else MappingNode
                 if len(stack) >= MAX_DEPTH:
-                    raise LimitError(ev.start_mark, "E142", f"lists and mappings nested more than {MAX_DEPTH} deep",
-                                     why=f"gflow reads at most {MAX_DEPTH} levels of nesting (docs/format.md, Limits)",
-                                     fix="flatten the value; a diagram needs a few levels")
+                    raise _too_deep(ev.start_mark)
                 tag = ev.tag
                 if tag is None or tag == "!":
                     tag = ld.resolve(kind, None, ev.implicit)
