@@ -100,17 +100,16 @@ def _duty_map(commands) -> dict[int, int]:
     return duties
 
 
-class Device:
-    """What the real-time runner drives; subclasses talk one protocol."""
+class RunHook:
+    """What the real-time runner calls around each tick, in its device list's order: opened
+    before the first tick, before_hit/after_hit at every tick with I/O, safe_stop on every way
+    out, closed last. Every method does nothing here; a hook overrides what it needs."""
 
-    def __init__(self, config: DeviceConfig, blocks: list[BoundIO]):
-        self.config = config
-        self.name = config.name
-        self.blocks = blocks
-        self.outputs_zeroed: bool | None = None   # after safe_stop: True, or False when it could not
+    name = "hook"
+    paced_by_hardware = False   # whether a run with this hook must go at real time (a board does)
 
     def open(self) -> None:
-        raise NotImplementedError
+        pass
 
     def before_hit(self, Z, t: float) -> None:
         pass
@@ -126,10 +125,28 @@ class Device:
         pass
 
     def describe(self) -> str:
-        return f"device '{self.name}' ({self.config.protocol}, {self.config.port})"
+        return self.name
 
     def summary(self) -> str:
         return self.describe()
+
+
+class Device(RunHook):
+    """A board the real-time runner drives; subclasses talk one protocol."""
+
+    paced_by_hardware = True
+
+    def __init__(self, config: DeviceConfig, blocks: list[BoundIO]):
+        self.config = config
+        self.name = config.name
+        self.blocks = blocks
+        self.outputs_zeroed: bool | None = None   # after safe_stop: True, or False when it could not
+
+    def open(self) -> None:
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        return f"device '{self.name}' ({self.config.protocol}, {self.config.port})"
 
 
 class _Worker:

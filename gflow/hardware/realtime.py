@@ -184,7 +184,7 @@ class RealtimeRun:
             raise ValueError(f"overrun policy must be one of {', '.join(POLICIES)}, got {policy!r}")
         if not speed > 0:
             raise ValueError(f"the speed (simulated seconds per wall-clock second) must be > 0, got {speed!r}")
-        if speed != 1.0 and any(getattr(d, "paced_by_hardware", True) for d in devices):
+        if speed != 1.0 and any(d.paced_by_hardware for d in devices):
             raise ValueError("a run with hardware in it goes at real time (speed 1): the board's clock is the wall's")
         self.system = system
         self.T = float(period_s)

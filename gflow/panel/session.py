@@ -25,7 +25,7 @@ import numpy as np
 
 from ..errors import DiagnosticSink
 from .knobs import KnobError, Retuner
-from .rt import RealtimeRun, prepare_run, tick_period
+from .rt import RealtimeRun, RunHook, prepare_run, tick_period
 
 PANEL_STOP_S = 600.0      # a panel run ends by itself after this much simulated time (--stop to change)
 JOIN_TIMEOUT_S = 10.0
@@ -36,10 +36,8 @@ class PanelStop(KeyboardInterrupt):
     """Raised by the panel's hook at a tick to end the run as a Ctrl-C does (outputs to 0, log kept)."""
 
 
-class _PanelHook:
+class _PanelHook(RunHook):
     """The panel's place in the runner's device list: applies knob changes, ends the run on request."""
-
-    paced_by_hardware = False   # the panel itself does not hold a run to the wall clock
 
     name = "panel"
     client = None
@@ -75,15 +73,6 @@ class _PanelHook:
             self.retuner.apply(swap)
             self.applied += 1
             self.session._applied(t, swap)
-
-    def after_hit(self, Z, t: float) -> None:
-        pass
-
-    def safe_stop(self) -> str | None:
-        return None
-
-    def close(self) -> None:
-        pass
 
     def describe(self) -> str:
         return "the panel"
