@@ -29,3 +29,16 @@ log: [ref.y, beam.y, pid.y, sat.y]
 units: {ref.y: mm, beam.y: mm, pid.y: V, sat.y: V}
 devices:
   nano: {protocol: linx, port: /dev/ttyUSB0, baud: 115200}
+# the live panel (gflow panel): the step answered again every second, from a set point the
+# +-12 V can hold (the paper's 1 mm needs 17.8 V: the loop would sit at the limit for any gain)
+panel:
+  window: 1.0
+  repeat: 1.0
+  controls:
+    - {param: pid.kp, range: [0, 20], step: 0.05, label: "Kp"}
+    - {param: pid.ki, range: [0, 400], step: 1, label: "Ki"}
+    - {param: pid.kd, range: [0, 0.06], step: 0.001, label: "Kd"}
+    - {param: ref.final, range: [0, 1], step: 0.01, value: 0.5, label: "set point"}
+  scopes:
+    - {signals: [ref.y, beam.y], title: beam}
+    - {signals: [pid.y, sat.y], title: coil voltage}

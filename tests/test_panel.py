@@ -23,6 +23,7 @@ HERE = os.path.dirname(__file__)
 DIAGRAMS = os.path.join(HERE, "..", "diagrams")
 MAGLEV_PID = os.path.join(DIAGRAMS, "maglev_pid.yaml")
 MAGLEV_RIG = os.path.join(DIAGRAMS, "maglev_pid_rig.yaml")
+MAGLEV_DELAY = os.path.join(DIAGRAMS, "maglev_pid_delay.yaml")   # no panel: section
 
 # x' = k x with the gain k a knob: x(t) = exp(k t), and exp(k1 t1 + k2 (t - t1)) once k moves at t1
 DECAY = """\
@@ -66,15 +67,26 @@ def panel_of(path: str, sink=None):
 # --- the panel: section and its defaults -----------------------------------------------------------
 
 def test_without_a_panel_section_the_set_points_and_controllers_numbers_are_the_knobs_and_each_unit_a_scope():
-    panel, sink = panel_of(MAGLEV_PID)
-    assert not sink.items
+    panel, sink = panel_of(MAGLEV_DELAY)
+    assert not sink.items and not panel.declared
     # the set point (ref's level, not its time t_step) and the PID's numbers; sat, beam: not controllers
     assert [k.key for k in panel.knobs] == ["ref.final", "pid.kp", "pid.ki", "pid.kd", "pid.n"]
     for k in panel.knobs:
         assert k.lo <= k.value <= k.hi and 0 < k.step < k.hi - k.lo
     n = next(k for k in panel.knobs if k.key == "pid.n")
     assert n.lo > 0 and n.unit == "rad/s"          # n must be > 0: the range keeps clear of 0
-    assert [(s.unit, s.signals) for s in panel.scopes] == [("mm", ["ref.y", "beam.y"]), ("V", ["pid.y", "sat.y"])]
+    assert [(s.unit, s.signals) for s in panel.scopes] == [("mm", ["ref.y", "beam.y"]), ("V", ["pid.y", "link.y"])]
+
+
+def test_the_maglev_diagrams_panel_repeats_the_step_from_a_set_point_the_coil_can_hold():
+    panel, sink = panel_of(MAGLEV_PID)
+    assert not sink.items and panel.repeat == 1.0
+    start = {k.key: k.initial for k in panel.knobs}
+    assert start == {"pid.kp": 6.55, "pid.ki": 149.36, "pid.kd": 0.022, "ref.final": 0.5}
+    # 0.5 mm is held within the +-12 V (the paper's 1 mm is not: 337.5 V / 5994 mm at DC, so 17.8 V)
+    r = gflow.load(MAGLEV_PID, set={"ref.final": 0.5}, settings={"stop": 1.0}).run()
+    assert abs(r["beam.y"][-1] - 0.5) < 0.01 and abs(r["sat.y"][-1]) < 12.0
+    assert abs(5994.0 / 337.5 * 1.0 - 17.76) < 0.01
 
 
 def test_a_sampled_pids_sample_time_is_no_knob_but_its_limits_are():
@@ -296,7 +308,7 @@ def test_a_parameter_not_written_in_the_entry_is_added_to_it():
 
 def test_a_knob_refused_while_idle_keeps_its_value():
     from gflow.panel.session import Session
-    s = Session(MAGLEV_PID)
+    s = Session(MAGLEV_DELAY)
     problem = s.set_knob("pid.n", -5.0)
     assert problem and "n" in problem and s.values["pid.n"] == 10000.0
 
@@ -327,7 +339,71 @@ def test_the_server_serves_the_page_from_itself_and_the_downloads():
         csv_text = urllib.request.urlopen(server.url + "run.csv", timeout=10).read().decode()
         assert csv_text.splitlines()[0].startswith("t,ref.y [mm],beam.y [mm]") and "pid.kp" in csv_text
         yaml_text = urllib.request.urlopen(server.url + "diagram.yaml", timeout=10).read().decode()
-        assert yaml_text == open(MAGLEV_PID).read()       # no knob moved: the file as it is
+        # no knob moved: the file as it is, but for the panel's own starting value of the set point
+        assert yaml_text == open(MAGLEV_PID).read().replace("final: 1.0,", "final: 0.5,")
     finally:
         server.stop()
     assert not math.isnan(s.period_s)
+
+
+# --- repeat and starting values -----------------------------------------------------------------------
+
+REPEAT_PANEL = """\
+panel:
+  repeat: 0.2
+  controls:
+    - {param: g.k, range: [-5, 0], value: -2.0}
+"""
+
+
+def test_a_controls_value_is_where_the_panel_starts_and_a_value_outside_its_range_is_an_error(tmp_path):
+    panel, sink = panel_of(write(tmp_path, DECAY.format(panel=REPEAT_PANEL)))
+    assert not sink.items and panel.repeat == 0.2
+    (k,) = panel.knobs
+    assert (k.value, k.initial) == (-1.0, -2.0)     # the diagram's value, and the panel's start
+    bad = REPEAT_PANEL.replace("value: -2.0", "value: 3.0").replace("repeat: 0.2", "repeat: -1")
+    path = write(tmp_path, DECAY.format(panel=bad), "bad.yaml")
+    _, sink = panel_of(path)
+    lines = open(path).read().splitlines()
+    got = sorted((d.pos.line, d.code, d.what) for d in sink.items)
+    assert [(g[0], g[1]) for g in got] == [(lines.index("  repeat: -1") + 1, "E163"),
+                                           (lines.index("    - {param: g.k, range: [-5, 0], value: 3.0}") + 1, "E163")]
+    assert "outside its range [-5, 0]" in got[1][2]
+
+
+def test_a_repeating_session_starts_again_from_zero_with_the_knobs_value(tmp_path):
+    from gflow.panel.session import Session
+    s = Session(write(tmp_path, DECAY.format(panel=REPEAT_PANEL)), speed=4.0)
+    assert s.values == {"g.k": -2.0}
+    assert s.start() is None
+    first = s.run_id
+    deadline = time.monotonic() + 20
+    while s.repeats < 1 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert s.set_knob("g.k", -4.0) is None
+    while (s.repeats < 3 or s.sim_time() < 0.05) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    r = read_back(s, tmp_path)                          # the CSV: the repeat running now, from t = 0
+    s.stop()
+    assert s.repeats >= 3 and s.run_id >= first + 3 and s.state == "stopped"
+    assert r.t[0] == 0.0 and np.all(r["g.k"] == -4.0)
+    done = s.last_repeat.result                         # a whole repeat: t from 0 up to the period
+    assert done.t[0] == 0.0 and done.t[-1] == pytest.approx(0.2)
+    # each repeat runs from x = 1 with the knob in force since it began: x = exp(k t)
+    np.testing.assert_allclose(done["x.y"], np.exp(-4.0 * done.t), rtol=1e-6)
+    assert "g: {type: gain, k: -4.0}" in s.diagram_text()
+
+
+def test_the_drawing_follows_the_knobs_once_they_are_still():
+    from gflow.panel import session as session_mod
+    from gflow.panel.session import Session
+    s = Session(MAGLEV_PID)
+    assert "0 → 0.5" in s.svg and "kp 6.55" in s.svg      # the panel's starting values, drawn
+    v = s.svg_version
+    for kp in (7.0, 7.5, 8.25):                            # a drag: one drawing after it
+        assert s.set_knob("pid.kp", kp) is None
+    deadline = time.monotonic() + 10
+    while s.svg_version == v and time.monotonic() < deadline:
+        time.sleep(0.02)
+    time.sleep(2 * session_mod.REDRAW_AFTER_S)
+    assert s.svg_version == v + 1 and "kp 8.25" in s.svg and "kp 6.55" not in s.svg

@@ -14,6 +14,7 @@ import time
 import numpy as np
 import pytest
 
+import gflow
 from gflow.panel import browser
 
 HERE = os.path.dirname(__file__)
@@ -122,31 +123,44 @@ def test_a_slider_changes_the_running_loop_and_stop_stops_it(chromium, tmp_path)
 def test_the_maglev_panel_shows_probes_scopes_in_units_and_the_kp_slider_acts(chromium, tmp_path):
     from gflow.panel.session import Session
     s = Session(MAGLEV_PID, settings={"output_step": TICK_S})
+    # the diagram's panel: a set point the +-12 V can hold, and the step answered again every second
+    assert s.values["ref.final"] == 0.5 and s.repeat == 1.0
     server = open_panel(chromium, s)
     try:
-        assert chromium.js("return Bokeh.documents[0].get_model_by_name('figure1').title.text;") == "pid.y, sat.y"
+        assert chromium.js("return Bokeh.documents[0].get_model_by_name('figure1').title.text;") == "coil voltage"
         labels = chromium.js("const d = Bokeh.documents[0]; return [0, 1].map(j => { const f = "
                              "d.get_model_by_name('figure' + j); return [String(f.left[0].axis_label), String(f.below[0].axis_label)]; });")
-        assert labels == [["value [mm]", "t [s]"], ["value [V]", "t [s]"]]
-        chromium.set_model("slider:ref.final", "value", 0.5)    # a set point the +-12 V can hold
-        wait_for(lambda: s.values["ref.final"] == 0.5, "the set point")
+        assert labels == [["beam [mm]", "t [s]"], ["coil voltage [V]", "t [s]"]]
         chromium.click("start")
-        wait_for(lambda: s.sim_time() > 1.5, "the loop to settle")
+        wait_for(lambda: s.repeats >= 1, "the first response whole")
+        before = s.last_repeat.result
         probe = "const m = Bokeh.documents[0].get_model_by_name('diagram'); " \
                 "return Bokeh.index.find_one(m).shadow_el.getElementById('probe-beam.y').textContent;"
         wait_for(lambda: chromium.js(probe) not in ("…", None), "the beam's probe")
         float(chromium.js(probe))
-        chromium.set_model("slider:pid.kp", "value", 2.0)
-        wait_for(lambda: any(c[1] == "pid.kp" and c[2] == 2.0 for c in s.changes[len(s.knobs):]), "kp to reach the loop")
-        t_kp = next(c[0] for c in s.changes[len(s.knobs):] if c[1] == "pid.kp")
-        wait_for(lambda: s.sim_time() > t_kp + 1.5, "the loop to answer")
+        chromium.set_model("slider:pid.kp", "value", 18.0)
+        wait_for(lambda: any(c[1] == "pid.kp" and c[2] == 18.0 for c in s.changes), "kp to reach the loop")
+        # applied at a tick of the running response, the next one (at most 1 s of run later) starts with it
+        n = s.repeats
+        wait_for(lambda: s.repeats >= n + 2, "the next response whole")
+        after = s.last_repeat.result
+        assert np.all(s.log_result().extra["pid.kp"] == 18.0)
+        wait_for(lambda: 0.6 < s.sim_time() < 0.8, "the scope to fill")
+        chromium.click("pause")                # the scopes keep this response while the loop runs on
+        time.sleep(0.5)
+        assert max(scope_t(chromium)) > 0.5
         screenshot(chromium, "panel_simulation.png", tmp_path)
-        r = s.log_result()
-        np.testing.assert_array_equal(r.extra["pid.kp"], np.where(r.t >= t_kp - 1e-9, 2.0, 6.55))
+        # the beam answers differently: an independent run of the diagram with each gain says how much
+        ref = {kp: gflow.load(MAGLEV_PID, set={"ref.final": 0.5, "pid.kp": kp}, settings={"stop": 1.0}).run()
+               for kp in (6.55, 18.0)}
+        for got, kp in ((before, 6.55), (after, 18.0)):
+            np.testing.assert_allclose(got["beam.y"], np.interp(got.t, ref[kp].t, ref[kp]["beam.y"]), atol=2e-3)
+        assert np.max(np.abs(np.interp(after.t, before.t, before["beam.y"]) - after["beam.y"])) > 0.1
         assert chromium.console_errors() == []
     finally:
         server.stop()
-    assert s.state == "stopped" and "pid:   {type: pid, kp: 2.0, ki: 149.36" in s.diagram_text()
+    text = s.diagram_text()
+    assert s.state == "stopped" and "pid:   {type: pid, kp: 18.0, ki: 149.36" in text and "final: 0.5" in text
 
 
 def test_against_the_virtual_nano_stop_leaves_every_pwm_pin_at_0(chromium, tmp_path):

@@ -44,6 +44,11 @@ class Knob:
     label: str
     unit: str = ""
     doc: str = ""
+    start: float | None = None  # the value a panel run starts with (the `panel:` control's value), else value
+
+    @property
+    def initial(self) -> float:
+        return self.value if self.start is None else self.start
 
 
 def knob_for(checked, atom: int, param: str, value: float, lo: float, hi: float, step: float) -> Knob:

@@ -59,6 +59,8 @@ class PanelView:
         self.run_id = None
         self.n = 0
         self.paused = False
+        self._last = None   # the last row shown (its values go on the probes of a new drawing)
+        self._fresh = False  # a new run began: the scopes are cleared when its first rows come
         self.stats = PageStats()
         self.window = session.panel.window
         self._status_text = ""
@@ -73,8 +75,9 @@ class PanelView:
         self.doc.title = f"gflow panel: {name}"
         head = Div(text=f"<h2 style='margin:4px 0'>{name}</h2><span style='color:#555'>{_shown_path(s.path)} · "
                         f"target {s.target} · tick {s.period_s * 1e3:g} ms</span>", name="title")
+        # fixed heights: a text that changes every frame then never makes Bokeh lay the page out again
         self.status = Div(text="", name="status", styles={"font-family": "monospace", "font-size": "12px"},
-                          sizing_mode="stretch_width")
+                          sizing_mode="stretch_width", height=40)
         self.notice = Div(text="", name="notice", styles={"color": "#b00020"}, sizing_mode="stretch_width")
         left = col(self._diagram(), *self._controls(), width=560)
         right = col(*self._scopes(), sizing_mode="stretch_width")
@@ -110,6 +113,7 @@ class PanelView:
     def _diagram(self):
         from bokeh.models import ColumnDataSource, CustomJS, Div
         s = self.session
+        self.svg_version = s.svg_version
         self.svg_div = Div(text=s.svg, width=540, name="diagram")
         names = [p.signal for p in s.probes]
         self.probe_src = ColumnDataSource({"name": names, "text": ["…"] * len(names)}, name="probes")
@@ -125,9 +129,10 @@ class PanelView:
         self.sliders = {}
         for key, k in self.session.knobs.items():
             title = k.label + (f" [{k.unit}]" if k.unit else "")
-            slider = Slider(start=k.lo, end=k.hi, step=k.step, value=k.value, title=title, width=380,
+            now = self.session.values[key]   # a tab opened later shows what the loop has
+            slider = Slider(start=k.lo, end=k.hi, step=k.step, value=now, title=title, width=380,
                             name=f"slider:{key}", format="0[.]0000")
-            field_ = Spinner(value=k.value, low=k.lo, high=k.hi, step=k.step, width=110, name=f"field:{key}")
+            field_ = Spinner(value=now, low=k.lo, high=k.hi, step=k.step, width=110, name=f"field:{key}")
             slider.on_change("value", lambda attr, old, new, key=key: self._knob(key, new))
             field_.on_change("value", lambda attr, old, new, key=key: self._knob(key, new))
             self.sliders[key] = (slider, field_)
@@ -159,7 +164,8 @@ class PanelView:
                          x_range=DataRange1d(follow="end", follow_interval=sc.window, range_padding=0,
                                              default_span=sc.window),
                          y_range=DataRange1d(default_span=1.0),
-                         tools="xpan,xwheel_zoom,box_zoom,reset,save", output_backend="canvas")
+                         tools="xpan,xwheel_zoom,box_zoom,reset,save", output_backend="canvas",
+                         min_border_left=70)  # room for any tick label: a new label width does not re-lay out
             for n, name in enumerate(sc.signals):
                 fig.line("t", column(name), source=src, legend_label=name, line_width=1.6,
                          color=COLORS[n % len(COLORS)])
@@ -181,14 +187,23 @@ class PanelView:
     # --- the frame ---------------------------------------------------------------------------------
     def frame(self) -> None:
         s = self.session
-        if s.run_id != self.run_id:     # a new run: the scopes start empty
-            self.run_id, self.n = s.run_id, 0
-            for src in self.sources:
-                src.data = {k: [] for k in src.data}
+        if s.run_id != self.run_id and not self.paused:
+            # a new run (start, reset, a repeat): its rows replace the last run's once they come, so a
+            # scope keeps the last response meanwhile (a triggered scope); paused, it keeps it throughout
+            self.run_id, self.n, self._fresh = s.run_id, 0, True
+        if s.svg_version != self.svg_version:   # the diagram drawn anew with the knobs' values
+            self.svg_version, self.svg_div.text = s.svg_version, s.svg
+            if self._last is not None:
+                self._probes(self._last)
         times, rows = s.rows_since(self.n) if not self.paused else ([], [])
         if times:
+            if self._fresh:
+                for src in self.sources:
+                    src.data = {k: [] for k in src.data}
+                self._fresh = False
             self._stream(times, rows)
             self.n += len(times)
+            self._last = rows[-1]
             self._probes(rows[-1])
         self.stats.frames += 1
         text = _status_html(s.status())

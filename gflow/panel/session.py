@@ -11,6 +11,11 @@ A run is the real-time runner of `gflow run --realtime` / `--target hardware` wi
 "device" first in its list, the panel's hook: at each tick, before any I/O, it applies the
 knob changes compiled since the last tick and ends the run when stop was pressed (as a
 Ctrl-C does, so the runner sets every output to 0 before the ports close).
+
+With `panel: repeat: T` a run stops at t = T and starts again from t = 0 (a triggered scope,
+LabVIEW's "run continuously"): the same compiled system with the knobs' code swapped in, its
+states reset; each repeat is a run of its own (run_id), so the scopes and the CSV show the
+latest response whole. A rig (--target hardware) is not repeated: it runs on.
 """
 
 from __future__ import annotations
@@ -28,8 +33,10 @@ from .knobs import KnobError, Retuner
 from .rt import RealtimeRun, RunHook, prepare_run, tick_period
 
 PANEL_STOP_S = 600.0      # a panel run ends by itself after this much simulated time (--stop to change)
+REDRAW_AFTER_S = 0.25     # the drawing follows the knobs once they have been still this long
 JOIN_TIMEOUT_S = 10.0
 RECENT_TICKS = 1000       # the status's lateness and period: over the last this many ticks
+_DRAW_LOCK = threading.Lock()  # matplotlib draws one figure at a time
 
 
 class PanelStop(KeyboardInterrupt):
@@ -50,6 +57,10 @@ class _PanelHook(RunHook):
         self.stop_requested = False
         self.applied = 0
 
+    def _end(self, t: float) -> None:
+        if self.stop_requested:
+            raise PanelStop(f"stopped from the panel at t = {t:.6g} s")
+
     def open(self) -> None:
         # a loop that overruns tick after tick runs no device's before_hit until it catches up, but it
         # processes each tick's events: there a stop request is seen too, while every row logged has
@@ -60,14 +71,13 @@ class _PanelHook(RunHook):
             events = sim.events
 
             def events_or_stop() -> None:
-                if self.stop_requested and len(runner.t_actual) >= len(sim.times):
-                    raise PanelStop(f"stopped from the panel at t = {sim.t:.6g} s")
+                if len(runner.t_actual) >= len(sim.times):
+                    self._end(sim.t)
                 events()
             sim.events = events_or_stop
 
     def before_hit(self, Z, t: float) -> None:
-        if self.stop_requested:
-            raise PanelStop(f"stopped from the panel at t = {t:.6g} s")
+        self._end(t)
         while self.pending:
             swap = self.pending.popleft()
             self.retuner.apply(swap)
@@ -106,10 +116,13 @@ class Session:
         psink = DiagnosticSink()
         self.panel = check_panel(diagram, checked, psink)
         psink.raise_if_errors()
+        # a repeat restarts a simulation; a rig runs on (its devices are not opened anew every period)
+        self.repeat = self.panel.repeat if target == "simulation" else None
         self.knobs = {k.key: k for k in self.panel.knobs}
-        self.values = {k.key: k.value for k in self.panel.knobs}
-        from .diagram import panel_svg
-        self.svg, self.probes = panel_svg(path, checked.signals, sets=self.sets, target=target)
+        self.values = {k.key: k.initial for k in self.panel.knobs}
+        self.svg_version = 0         # counts the drawings: a page shows the newest
+        self._redraw_timer: threading.Timer | None = None
+        self.svg, self.probes = self._drawing()
         # the log: the diagram's, and every signal a wire of the top level carries (the probes)
         self.log_names = list(checked.log) + [p.signal for p in self.probes if p.signal not in checked.log]
         self.units = dict(checked.units)
@@ -121,6 +134,8 @@ class Session:
         self.message = "press start"
         self.runner = None
         self.hook = None
+        self.repeats = 0             # how many times the current run started again (panel: repeat)
+        self.last_repeat = None      # the RealtimeResult of the last repeat run whole
         self.result = None           # the last finished run's RealtimeResult
         self._thread: threading.Thread | None = None
         self._lock = threading.RLock()
@@ -148,28 +163,51 @@ class Session:
                     system = compile_plan(plan)
                 retuner = Retuner(system, checked)
                 self.hook = _PanelHook(self, retuner)
-                self.runner = RealtimeRun(system, checked.settings, tick_period(checked, plan, checked.settings),
-                                          [self.hook] + list(binding.devices), policy="skip", speed=self.speed)
+                settings = checked.settings
+                if self.repeat is not None:   # a run a repeat long, started again when it is done
+                    settings = replace(settings, stop=min(settings.stop, settings.start + self.repeat))
+                self._run_args = (system, settings, tick_period(checked, plan, checked.settings),
+                                  list(binding.devices))
+                self.runner = self._runner()
             except (GflowError, ValueError) as e:
                 self.state, self.message = "failed", str(e)
                 return str(e)
             self.devices_bound = list(binding.devices)
-            self.changes = [(checked.settings.start, key, v) for key, v in self.values.items()]
-            self.run_id += 1
+            self._begin(checked.settings.start)
+            self.repeats = 0
             self.state, self.message = "running", "running"
             self.result = None
-            self._wall0 = time.perf_counter()
             self._thread = threading.Thread(target=self._run, name="gflow-panel-run", daemon=True)
             self._thread.start()
             return None
 
+    def _runner(self) -> RealtimeRun:
+        system, settings, period, devices = self._run_args
+        return RealtimeRun(system, settings, period, [self.hook] + devices, policy="skip", speed=self.speed)
+
+    def _begin(self, t0: float) -> None:
+        """A run (or a repeat) begins: its log of knob changes starts with the values in force."""
+        self.changes = [(t0, key, v) for key, v in self.values.items()]
+        self.run_id += 1
+        self._wall0 = time.perf_counter()   # the status's real-time factor is this run's
+
     def _run(self) -> None:
-        try:
-            rt = self.runner.run()
-        except Exception as e:  # the runner's own failure: the page says so, the run is over
+        while True:
+            try:
+                rt = self.runner.run()
+            except Exception as e:  # the runner's own failure: the page says so, the run is over
+                with self._lock:
+                    self.state, self.message = "failed", f"the run ended with an error: {type(e).__name__}: {e}"
+                return
             with self._lock:
-                self.state, self.message = "failed", f"the run ended with an error: {type(e).__name__}: {e}"
-            return
+                if self.repeat is None or rt.ended != "done" or self.hook.stop_requested:
+                    break
+                # the repeat's end reached: the same system from t = 0, its knobs' code kept
+                self.last_repeat = rt
+                self.repeats += 1
+                self.runner = self._runner()
+                self._begin(self._run_args[1].start)
+                self.message = f"running (repeat {self.repeats})"
         with self._lock:
             self.result = rt
             if rt.ended == "interrupted" and self.hook.stop_requested:
@@ -210,7 +248,30 @@ class Session:
             except KnobError as e:
                 return str(e)
             self.values[key] = value
+        self._redraw_later()
         return None
+
+    def _drawing(self):
+        """(SVG, probes) of the diagram with the knobs' values: its blocks' text shows what the loop has."""
+        from .diagram import panel_svg
+        with _DRAW_LOCK:
+            return panel_svg(self.path, self.checked.signals, sets={**self.sets, **self.values}, target=self.target)
+
+    def _redraw_later(self) -> None:
+        """Draw the diagram anew once the knobs have been still for REDRAW_AFTER_S (a slider's drag
+        sends many values; a drawing takes a tenth of a second), off the loop's and the server's threads."""
+        with self._lock:
+            if self._redraw_timer is not None:
+                self._redraw_timer.cancel()
+            self._redraw_timer = threading.Timer(REDRAW_AFTER_S, self._redraw)
+            self._redraw_timer.daemon = True
+            self._redraw_timer.start()
+
+    def _redraw(self) -> None:
+        svg, probes = self._drawing()
+        with self._lock:
+            self.svg, self.probes = svg, probes
+            self.svg_version += 1
 
     def _applied(self, t: float, swap) -> None:
         """Called by the hook on the loop's thread once a swap is in: the log of knob changes."""

@@ -2,8 +2,10 @@
 
     panel:
       window: 2.0                          # s, the scopes' time window (default 5)
+      repeat: 1.0                          # s: the run starts again from t = 0 every 1 s (optional)
       controls:
         - {param: pid.kp, range: [0, 20], step: 0.05, label: "Kp"}
+        - {param: ref.final, range: [0, 1], value: 0.5}   # the panel starts at 0.5
         - pid.ki                           # range, step and label from the parameter's value
       scopes:
         - {signals: [ref.y, beam.y], title: "beam", window: 1.0}
@@ -25,8 +27,8 @@ from ..errors import DiagnosticSink, Pos, did_you_mean
 from ..loader import DiagramLoader, pos_of
 from .knobs import Knob, default_range, knob_for, tunable_params
 
-PANEL_KEYS = ("window", "controls", "scopes")
-CONTROL_KEYS = ("param", "range", "step", "label")
+PANEL_KEYS = ("window", "repeat", "controls", "scopes")
+CONTROL_KEYS = ("param", "range", "step", "label", "value")
 SCOPE_KEYS = ("signals", "title", "window")
 DEFAULT_WINDOW_S = 5.0
 CONTROLLER_FAMILY = "control"
@@ -52,6 +54,7 @@ class Panel:
     scopes: list[Scope] = field(default_factory=list)
     window: float = DEFAULT_WINDOW_S
     declared: bool = False
+    repeat: float | None = None   # s of simulated time after which a run starts again from t = 0
 
 
 class _Reader:
@@ -115,6 +118,8 @@ def check_panel(diagram, checked, sink: DiagnosticSink) -> Panel:
     if "window" in items:
         window = r.number(items["window"][1], "the panel's window (s)", positive=True) or DEFAULT_WINDOW_S
     panel = Panel(window=window, declared=True)
+    if "repeat" in items:
+        panel.repeat = r.number(items["repeat"][1], "the panel's repeat period (s)", positive=True)
     if "controls" in items:
         panel.knobs = _controls(r, items["controls"][1], checked)
     else:
@@ -199,6 +204,16 @@ def _controls(r: _Reader, node, checked) -> list[Knob]:
                          fix="widen the range to include the diagram's value")
             continue
         knob.lo, knob.hi, knob.step = lo, hi, step
+        if "value" in fields:
+            vnode = fields["value"][1]
+            start = r.number(vnode, f"the starting value of '{key}'")
+            if start is None:
+                continue
+            if not lo <= start <= hi:
+                r.sink.error(r.pos(vnode), "E163", f"the starting value {start:g} of '{key}' is outside its range "
+                             f"[{lo:g}, {hi:g}]", fix="give a value inside the range, or widen the range")
+                continue
+            knob.start = start
         if "label" in fields:
             knob.label = str(r.value(fields["label"][1]))
         out.append(knob)
