@@ -6,4 +6,4 @@ control, matplotlib) belong inside `run`, so `gflow run` starts fast.
 """
 
 COMMANDS = ("run", "check", "blocks", "device", "metrics", "compare", "plot", "analyze", "draw",
-            "tune", "design", "sweep", "panel")
+            "tune", "design", "sweep", "panel", "schema")
