@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../schema/gflow-diagram.schema.json
 gflow: 1
 name: maglev_pid_rig
 description: >
