@@ -99,14 +99,29 @@ def ordered(diags: Iterable[Diagnostic]) -> list[Diagnostic]:
     return sorted(dict.fromkeys(diags), key=Diagnostic.sort_key)
 
 
-def format_diagnostics(diags: Sequence[Diagnostic]) -> str:
+SHOWN_LIMIT = 100  # diagnostics printed before the rest are counted (`gflow check --all` prints every one)
+
+
+def format_diagnostics(diags: Sequence[Diagnostic], limit: int | None = SHOWN_LIMIT) -> str:
+    """The diagnostics in file order, at most `limit` of them written out (None: all), then the counts.
+
+    A hostile or generated file can hold a million mistakes of one kind: the first `limit` say
+    what and where, the rest are counted by code, and the summary counts them all."""
     ordered_ = ordered(diags)
-    text = "\n".join(d.format() for d in ordered_)
+    shown = ordered_ if limit is None else ordered_[:limit]
+    text = "\n".join(d.format() for d in shown)
+    rest = ordered_[len(shown):]
+    if rest:
+        codes: dict[str, int] = {}
+        for d in rest:
+            codes[d.code] = codes.get(d.code, 0) + 1
+        text += (f"\n... {len(rest):,} more not shown ("
+                 + ", ".join(f"{c} x {n:,}" for c, n in sorted(codes.items())) + "); `gflow check --all` shows every one")
     n_err = sum(1 for d in ordered_ if d.severity == "error")
     n_warn = len(ordered_) - n_err
-    summary = f"{n_err} error{'s' if n_err != 1 else ''}"
+    summary = f"{n_err:,} error{'s' if n_err != 1 else ''}"
     if n_warn:
-        summary += f", {n_warn} warning{'s' if n_warn != 1 else ''}"
+        summary += f", {n_warn:,} warning{'s' if n_warn != 1 else ''}"
     return f"{text}\n{summary}"
 
 

@@ -359,3 +359,21 @@ def test_a_non_finite_set_value_names_the_command_line(capsys):
     assert main(["check", MAGLEV_PID, "--set", "pid.kp=nan"]) == 2
     err = capsys.readouterr().err
     assert "<command line>: error[E106]" in err and "finite" in err
+
+
+def test_thousands_of_mistakes_print_the_first_hundred_and_count_the_rest(tmp_path, capsys):
+    from gflow.errors import SHOWN_LIMIT
+    blocks = "".join(f"  g{i}: {{type: gain, k: [1, 2]}}\n" for i in range(SHOWN_LIMIT + 150))
+    path = tmp_path / "many.yaml"
+    path.write_text(f"gflow: 1\nname: many\nblocks:\n{blocks}wires: []\n")
+    assert main(["check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("error[E106]") == SHOWN_LIMIT
+    assert "... 150 more not shown (E106 x 150); `gflow check --all` shows every one" in err
+    assert err.rstrip().endswith(f"{SHOWN_LIMIT + 150} errors")
+    assert main(["check", "--all", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("error[E106]") == SHOWN_LIMIT + 150 and "not shown" not in err
+    with pytest.raises(DiagramError) as e:                 # the API's error: all of them, its text capped
+        gflow.load(str(path))
+    assert len(e.value.errors) == SHOWN_LIMIT + 150 and str(e.value).count("error[E106]") == SHOWN_LIMIT

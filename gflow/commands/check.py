@@ -18,6 +18,8 @@ def register(sub) -> None:
     add_target_options(p)
     add_force_option(p)
     p.add_argument("--plan", action="store_true", help="also print the execution plan")
+    p.add_argument("--all", action="store_true",
+                   help="print every diagnostic (by default the first 100, the rest counted by code)")
     p.add_argument("--code", action="store_true",
                    help="also print the generated code of a single run (which blocks are fused as float "
                         "kernels, which are called)")
@@ -27,7 +29,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from .. import api
     from ..budget import work_diagnostics
-    from ..errors import DiagnosticSink, format_diagnostics
+    from ..errors import SHOWN_LIMIT, DiagnosticSink, format_diagnostics
 
     sets = parse_sets(args.sets)
     status = 0
@@ -45,7 +47,7 @@ def run(args) -> int:
         if plan is not None and not sink.has_errors and args.target == "simulation":  # what a run refuses
             sink.extend(work_diagnostics(plan, checked.settings, force=args.force))
         if sink.items:
-            print(format_diagnostics(sink.items), file=sys.stderr)
+            print(format_diagnostics(sink.items, limit=None if args.all else SHOWN_LIMIT), file=sys.stderr)
         if sink.has_errors:
             status = 2
             continue
