@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from gflow.block import MAJOR, Block, Icon, Limits, Param, Port
+from gflow.codegen.form import interp_text
 from gflow.kernel import Kernel, KernelMethods
 from gflow.notation import limits, num, text
 from gflow.params import BOOL, FLOAT, LIMIT, STR, VECTOR
@@ -174,7 +175,22 @@ def pchip_slopes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return d
 
 
-class Lookup1D(Block):
+NEAREST_POINTS = 32  # a nearest table up to this long is a kernel (a chain of comparisons)
+
+
+def table_kernel(xs, ys, slope_lo, slope_hi, extrapolate: bool, w) -> Kernel:
+    """y0 = the linear table lookup of u0 through (xs, ys), xs increasing: held at the end values,
+    or (extrapolate) continued along slope_lo below xs[0] and slope_hi above xs[-1]."""
+    look = interp_text("u0", xs, ys)
+    if not extrapolate:
+        return Kernel(output=(f"y0 = {look}",))
+    lo, hi = w.lit(float(xs[0])), w.lit(float(xs[-1]))
+    return Kernel(output=(f"w0 = {look}", f"w1 = u0 - {lo} if u0 < {lo} else 0.0",
+                          f"w2 = u0 - {hi} if u0 > {hi} else 0.0",
+                          f"y0 = w0 + {w.lit(slope_lo)} * w1 + {w.lit(slope_hi)} * w2"))
+
+
+class Lookup1D(KernelMethods, Block):
     """A 1-D lookup table y(u) through the points (x, y): linear, pchip (smooth, shape-preserving) or nearest.
 
     Outside [x[0], x[-1]] the output is the end value (extrapolate: false, i.e. clip) or
@@ -228,11 +244,24 @@ class Lookup1D(Block):
         p.extend = p.extrapolate and p.method != "nearest"
         return p
 
+    def arithmetic(self, p, w):
+        """The linear table (np.interp, extended along the end segments' slopes), or nearest (up to
+        NEAREST_POINTS points: a chain of comparisons with the midpoints, a tie and NaN taking the
+        upper value as searchsorted does); pchip keeps its method."""
+        if p.method == "linear":
+            return table_kernel(p.x, p.y, p.d_lo, p.d_hi, p.extend, w)
+        if p.method == "nearest" and p.n <= NEAREST_POINTS:
+            expr = w.lit(float(p.y[-1]))
+            for k in reversed(range(p.n - 1)):
+                expr = f"{w.lit(float(p.y[k]))} if u0 < {w.lit(float(p.mids[k]))} else {expr}"
+            return Kernel(output=(f"y0 = {expr}",))
+        return None
+
     def output(self, t, x, u, p):
         v = u[0]
-        if p.method == "linear":
-            out = np.interp(v, p.x, p.y)  # clips to the end values
-        elif p.method == "pchip":
+        if p.method == "linear" or (p.method == "nearest" and p.n <= NEAREST_POINTS):
+            return super().output(t, x, u, p)  # the arithmetic's numpy rendering
+        if p.method == "pchip":
             vc = np.minimum(np.maximum(v, p.x0), p.xn)
             i = np.minimum(np.searchsorted(p.x, vc, side="right") - 1, p.n - 2)
             dx = vc - p.x[i]

@@ -5,7 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from gflow.block import Block, Param, Port
+from gflow.kernel import KernelMethods
 from gflow.params import BOOL, FLOAT, OPT_FLOAT, OPT_INT, STR, VECTOR
+
+from .nonlinear import table_kernel
 
 # The seed paper's calibration of the KY-024 Hall sensor (a table in a comment of
 # seed/maglev-paper.tex, section "Sensor"): beam displacement in mm, sensor output in volts.
@@ -121,7 +124,7 @@ TABLE_PARAMS = (
 )
 
 
-class HallCalibration(Block):
+class HallCalibration(KernelMethods, Block):
     """The calibration's inverse map: sensor volts -> displacement, interpolated in the table.
 
     The default table is the seed paper's KY-024 calibration, 0..3 mm against 0.93..2.51 V;
@@ -146,7 +149,16 @@ class HallCalibration(Block):
         p.table = Table(p.volts, p.displacement, p.method, p.extrapolate)
         return p
 
+    def arithmetic(self, p, w):
+        """The linear table as a kernel (volts sorted increasing); pchip keeps its method."""
+        if p.method != "linear":
+            return None
+        tb = p.table
+        return table_kernel(tb.x, tb.y, tb.slope_lo, tb.slope_hi, tb.extrapolate, w)
+
     def output(self, t, x, u, p):
+        if p.method == "linear":
+            return super().output(t, x, u, p)  # the arithmetic's numpy rendering
         return p.table(u[0])
 
 

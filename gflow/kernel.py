@@ -10,7 +10,7 @@ A block gives its arithmetic in one of two ways (gflow.block's contract, item 9)
 - `LinearKernel`: a linear block's kernel is generated from its (A, B, C, D) (`linearize`);
   its methods are the matrix products of the same form.
 
-Blocks with neither (table lookups, sampled and MAJOR-state blocks, hardware twins) are called
+Blocks with neither (cubic table lookups, sampled and MAJOR-state blocks, hardware twins) are called
 through their hand-written methods. The contract test checks every kernel against the methods.
 """
 

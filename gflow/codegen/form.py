@@ -8,8 +8,11 @@ assigned by the modes statements), `INF`, `NAN`, and `LA[k]` (a batch's per-vari
 Its expressions are typed numbers or truth values:
 
 - numbers: literals, names, `+ - *` of numbers, `/` by a non-zero literal, unary minus,
-  `a if c else b` (c a truth value, or a mode name: true when not 0), and the calls of
-  FUNCTIONS (sin, cos, abs);
+  `a if c else b` (c a truth value, or a mode name: true when not 0), the calls of
+  FUNCTIONS (sin, cos, abs, floor), and the table lookup `interp(a, (x0, x1, ...), (y0, y1, ...))`
+  (two tuples of numeric literals of one length, at least 2, x strictly increasing: linear
+  between the points, held at the end values outside them, NaN in gives NaN out, as
+  numpy.interp);
 - truth values: one comparison of two numbers (`a < b`; no chains), `==`/`!=` of two truth
   values (an exclusive or), `and`/`or` of truth values, `not`.
 
@@ -22,14 +25,16 @@ keeps a NaN input.
 from __future__ import annotations
 
 import ast
+import math
 import re
 from dataclasses import dataclass
 from functools import lru_cache
 
 NAME = re.compile(r"\b(dx|nm|u|x|y|w|m)(\d+)\b")
 CONSTANTS = ("INF", "NAN")
-FUNCTIONS = ("sin", "cos", "abs")
+FUNCTIONS = ("sin", "cos", "abs", "floor")
 TABLE = "LA"  # a batch's per-variant values: LA[k]
+INTERP = "interp"  # the table lookup interp(a, (x...), (y...))
 _KERNEL_NAME = re.compile(r"(dx|nm|u|x|y|w|m)\d+|t")
 _ARITH = (ast.Add, ast.Sub, ast.Mult, ast.Div)
 _COMPARE = (ast.Lt, ast.LtE, ast.Gt, ast.GtE, ast.Eq, ast.NotEq)
@@ -128,13 +133,63 @@ def _kind(node: ast.AST, line: str) -> str:
         for v in node.values:
             _truth(v, line)
         return "truth"
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == INTERP:
+        _interp(node, line)
+        return "number"
     if isinstance(node, ast.Call):
         if not (isinstance(node.func, ast.Name) and node.func.id in FUNCTIONS) or node.keywords \
                 or len(node.args) != 1:
-            bad("a call other than sin(a), cos(a), abs(a)")
+            bad("a call other than sin(a), cos(a), abs(a), floor(a), interp(a, (x...), (y...))")
         _number(node.args[0], line)
         return "number"
     bad("an expression")
+
+
+def _literal(node: ast.AST) -> float | None:
+    """The value of a numeric literal (a number, or a negated one), else None."""
+    neg = isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd))
+    v = node.operand if neg else node
+    if not (isinstance(v, ast.Constant) and isinstance(v.value, (int, float)) and not isinstance(v.value, bool)):
+        return None
+    return -float(v.value) if neg and isinstance(node.op, ast.USub) else float(v.value)
+
+
+def table_of(node: ast.AST) -> tuple[float, ...] | None:
+    """The numbers of a tuple of numeric literals, else None."""
+    if not isinstance(node, ast.Tuple):
+        return None
+    vals = [_literal(e) for e in node.elts]
+    return None if any(v is None for v in vals) else tuple(vals)
+
+
+def _interp(node: ast.Call, line: str) -> None:
+    """interp(a, (x...), (y...)): a number, two tuples of finite numeric literals of one length (>= 2),
+    x strictly increasing."""
+    def bad(what: str):
+        raise FormError(f"kernel statement {line!r}: {what} in {ast.unparse(node)!r}")
+
+    if node.keywords or len(node.args) != 3:
+        bad("interp takes three arguments: a number, the x tuple and the y tuple")
+    _number(node.args[0], line)
+    xs, ys = table_of(node.args[1]), table_of(node.args[2])
+    if xs is None or ys is None:
+        bad("interp's tables must be tuples of numeric literals")
+    if len(xs) != len(ys) or len(xs) < 2:
+        bad("interp's x and y tuples must have one length, at least 2")
+    if not all(math.isfinite(v) for v in xs + ys):
+        bad("interp's tables must be finite")
+    if not all(a < b for a, b in zip(xs, xs[1:])):
+        bad("interp's x must be strictly increasing")
+
+
+def interp_text(a: str, xs, ys) -> str:
+    """The kernel expression interp(a, (x...), (y...)) of a table of numbers (each exactly, as repr)."""
+    def tup(vs) -> str:
+        try:
+            return "(" + ", ".join(repr(float(v)) for v in vs) + ")"
+        except (TypeError, ValueError):  # a table of one value per variant: the block runs its methods
+            raise NotScalar(repr(vs)) from None
+    return f"{INTERP}({a}, {tup(xs)}, {tup(ys)})"
 
 
 def _number(node: ast.AST, line: str) -> None:

@@ -29,8 +29,19 @@ def where(c, a, b):
     return a if c else b
 
 
-NAMESPACE = {"where": where, "clip": clip, "logical_not": np.logical_not, "sin": np.sin, "cos": np.cos,
-             "abs": np.abs, "INF": np.inf, "NAN": np.nan}
+@lru_cache(maxsize=256)
+def _points(values: tuple) -> np.ndarray:
+    return np.array(values, dtype=float)
+
+
+def interp(v, xs: tuple, ys: tuple):
+    """The form's table lookup: numpy.interp (held at the ends, NaN in gives NaN out)."""
+    out = np.interp(v, _points(xs), _points(ys))
+    return out if out.__class__ is np.ndarray and out.ndim else float(out)
+
+
+NAMESPACE = {"where": where, "interp": interp, "clip": clip, "logical_not": np.logical_not, "sin": np.sin,
+             "cos": np.cos, "abs": np.abs, "floor": np.floor, "INF": np.inf, "NAN": np.nan}
 
 
 def _call(name: str, *args: ast.expr) -> ast.Call:

@@ -28,6 +28,9 @@ KERNEL_VARIANTS: dict[str, list[dict]] = {
     "min_max": [{"function": "max", "n": 3}, {"function": "min", "n": 1}],
     "saturation": [{"lower": -np.inf, "upper": 0.5}],
     "polynomial": [{"coefficients": [2.0]}],
+    "lookup_1d": [{"x": [-1.0, 0.0, 2.0], "y": [0.0, 1.0, -1.0], "method": "nearest"},
+                  {"x": [-1.0, 0.0, 2.0], "y": [0.0, 1.0, -1.0], "extrapolate": True}],
+    "hall_calibration": [{"extrapolate": True}],
     "transfer_function": [{"num": [1.0, 0.0, 0.0, 2.0], "den": [2.0, 0.0, 3.0, 1.0]}],
     "pid": [{"kp": 2.0, "ki": 3.0, "kd": 0.1, "n": 100.0, "lower": -1.0, "upper": 1.0},
             {"kp": 2.0, "ki": 3.0, "lower": -1.0, "upper": 1.0, "anti_windup": "back_calculation", "kb": 1.5}],
@@ -149,17 +152,18 @@ NO_KERNEL = {
     "power of time, outside the form", "noise": "sampled: its state lives in Z", "from_csv": "a table lookup",
     "math_function": "exp, log, tan, ... may overflow or leave their domain (a float raises where numpy gives "
     "inf or nan)", "rate_limiter": "MAJOR state", "quantizer": "round half to even (np.round), outside the form",
-    "lookup_1d": "a table lookup", "backlash": "MAJOR state", "coulomb_friction": "sign() and a threshold "
+    "backlash": "MAJOR state", "coulomb_friction": "sign() and a threshold "
     "band with its own NaN rules: written by hand", "relay": "MAJOR state", "transport_delay": "MAJOR state "
     "(a ring buffer)", "unit_delay": "sampled", "zero_order_hold": "sampled", "discrete_transfer_function":
-    "sampled", "discrete_state_space": "sampled", "discrete_integrator": "sampled", "hall_calibration":
-    "a table lookup (linear or PCHIP)", "hall_sensor": "a table lookup, quantized", "analog_in": "a hardware "
+    "sampled", "discrete_state_space": "sampled", "discrete_integrator": "sampled",
+    "hall_sensor": "a table lookup, quantized", "analog_in": "a hardware "
     "twin, sampled", "pwm_out": "a hardware twin, sampled", "digital_out": "a hardware twin, sampled",
     "serial_in": "a hardware twin, sampled", "inport": "structure: no arithmetic", "outport": "structure: a sink",
 }
 # KernelMethods blocks that write output by hand for the parameters their arithmetic leaves out: type -> why
 OWN_OUTPUT = {"product": "a division by a signal (a float raises where numpy gives inf)",
-              "pid": "the sampled form (its state is discrete)"}
+              "pid": "the sampled form (its state is discrete)",
+              "lookup_1d": "pchip, and nearest past 32 points: a segment search", "hall_calibration": "pchip: a segment search"}
 
 
 @pytest.mark.parametrize("tname", RUNNABLE)
