@@ -65,7 +65,7 @@ def check_diagram(diagram: Diagram, sink: DiagnosticSink | None = None, *, targe
         resolved = not sink.has_errors
     log = check_log(top, atoms, signals, sink, resolved)
     units = check_units(diagram, atoms, signals, sink, resolved)
-    if sink.has_errors:
+    if sink.has_errors and settings.algebraic_loops == "error":
         # no plan will be built, so its loop check (E201) runs here on what is valid: all at once
         _check_loops_of_valid_part(top, atoms, sink)
     if own:

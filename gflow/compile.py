@@ -29,6 +29,8 @@ from .codegen import numpy as numpy_renderer
 from .codegen import python_floats
 from .codegen.form import Kernel, NotScalar
 from .codegen.literals import FLOATS, TableLiterals
+from .codegen.walk import PlanWalk, Step
+from .algebraic import loop_namespace, solve_lines
 from .plan import ExecutionPlan
 
 Origin = tuple[int, str]          # (atom index, "output" | "derivative" | "update" | "modes")
@@ -148,8 +150,9 @@ def _function(name: str, args: str, head: list[str], body: list[Line]) -> tuple[
     return "\n".join(lines) + "\n", table
 
 
-class Generator:
-    """Writes the plan's functions; each public method returns (source, line table) of one of them."""
+class Generator(PlanWalk):
+    """Writes the plan's functions; each public method returns (source, line table) of one of them.
+    What each computes, in which order, is the plan's walk (gflow.codegen.walk), read here as Python."""
 
     def __init__(self, plan: ExecutionPlan, kernels: dict[int, Kernel], batch: bool):
         self.plan = plan
@@ -167,9 +170,6 @@ class Generator:
         self.log_return = "return (" + "".join(f"{self.sig(*sig_of[n])}, " for n in plan.checked.log) + ")"
 
     # --- names -----------------------------------------------------------------------------
-    def held(self, i: int) -> bool:
-        return self.plan.kind(i) == "discrete" or i in self.plan.inherited
-
     def sig(self, i: int, j: int) -> str:
         return f"s{self.plan.signal_index[(i, j)]}"
 
@@ -210,43 +210,30 @@ class Generator:
         return [(f"{self.render(line, names)}  # K{i} {role}", (i, role)) for line in getattr(self.kernels[i], role)]
 
 
-    # --- pieces ----------------------------------------------------------------------------
-    def deps(self, i: int, fresh: set[int]) -> list[int]:
-        if (self.held(i) and i not in fresh) or not self.atoms[i].info.feedthrough:
-            return []
-        return [d[0] for d in self.atoms[i].drivers]
-
-    def closure(self, targets, fresh: set[int]) -> set[int]:
-        need: set[int] = set()
-        stack = list(targets)
-        while stack:
-            i = stack.pop()
-            if i not in need:
-                need.add(i)
-                stack.extend(self.deps(i, fresh))
-        return need
-
-    def driver_atoms(self, blocks) -> list[int]:
-        return [d[0] for i in blocks for d in self.atoms[i].drivers if d is not None]
-
+    # --- the Python of the steps ---------------------------------------------------------------
     def outputs(self, need: set[int], fresh: set[int]) -> list[Line]:
         """The outputs of the blocks in need, in the plan's order; held ones read from H unless fresh."""
+        return self.output_lines(self.output_steps(need, fresh))
+
+    def output_lines(self, steps: list[Step]) -> list[Line]:
         lines: list[Line] = []
-        for i in self.plan.order:
+        for k, (how, i, role) in enumerate(steps):
+            if how == "solve":  # an algebraic loop: its blocks as a function of the cut values, solved
+                lines += solve_lines(self, role, steps[k + 1:])
+                continue
+            if role != "output":
+                continue
             info = self.atoms[i].info
             outs = [self.sig(i, j) for j in range(len(info.outputs))]
-            if i not in need or not outs:
-                continue
-            if self.held(i) and i not in fresh:
+            if how == "held":
                 lines.append((", ".join(outs) + " = " + ", ".join(f"H[{self.held_index[(i, j)]}]"
                                                                    for j in range(len(outs))), None))
-                continue
-            if i in self.kernels:
+            elif how == "kernel":
                 lines += self.kernel_lines(i, "output")
-            else:
+            elif how == "call":
                 u = self.inputs_arg(i) if info.feedthrough else "None"
                 lines.append((f"{', '.join(outs)} = O{i}(t, {self.state_arg(i)}, {u}, P{i})", (i, "output")))
-            if self.held(i):
+            elif how == "store":
                 lines += [(f"H[{self.held_index[(i, j)]}] = {s}", None) for j, s in enumerate(outs)]
         return lines
 
@@ -258,9 +245,10 @@ class Generator:
             modes = f", M[{a}:{b}]"
         return f"D{i}(t, xs{i}, {self.inputs_arg(i)}, P{i}{modes})"
 
-    def derivative(self, i: int) -> list[Line]:
+    def derivative(self, step: Step) -> list[Line]:
         """The statements leaving block i's derivatives in d<a>..d<b-1> (floats, or rows of a batch)."""
-        if i in self.kernels:
+        i = step.block
+        if step.how == "kernel":
             return self.kernel_lines(i, "derivative")
         a, b = self.plan.x_slices[i]
         return [("".join(f"d{k}, " for k in range(a, b)) + f"= {self.derivative_call(i)}", (i, "derivative"))]
@@ -288,22 +276,24 @@ class Generator:
 
     # --- the functions ---------------------------------------------------------------------
     def rhs_body(self) -> list[Line]:
-        cont = sorted(self.plan.x_slices)
-        body = self.outputs(self.closure(self.driver_atoms(cont), set()), set())
-        for i in cont:
-            body += self.derivative(i)
+        steps = self.steps("rhs")
+        body = self.output_lines(steps)
+        for step in steps:
+            if step.role == "derivative":
+                body += self.derivative(step)
         return body
 
     def rhs(self) -> tuple[str, dict[int, Origin]]:
         """(t, x) -> dx."""
         if not self.batch:
             return self.function("rhs", self.rhs_body() + [(f"return array(({self.derivs()}), float)", None)])
-        cont = sorted(self.plan.x_slices)
-        body = self.outputs(self.closure(self.driver_atoms(cont), set()), set()) + [("dx = empty_like(x)", None)]
-        for i in cont:
+        steps = self.steps("rhs")
+        body = self.output_lines(steps) + [("dx = empty_like(x)", None)]
+        for step in (s for s in steps if s.role == "derivative"):
+            i = step.block
             a, b = self.plan.x_slices[i]
-            if i in self.kernels:  # rows of arrays (or numbers, broadcast)
-                body += self.derivative(i) + [(f"dx[{k}] = d{k}", None) for k in range(a, b)]
+            if step.how == "kernel":  # rows of arrays (or numbers, broadcast)
+                body += self.derivative(step) + [(f"dx[{k}] = d{k}", None) for k in range(a, b)]
             else:
                 body.append((f"dx[{a}:{b}] = {self.derivative_call(i)}", (i, "derivative")))
         return self.function("rhs", body + [("return dx", None)])
@@ -325,8 +315,7 @@ class Generator:
 
     def signals(self) -> tuple[str, dict[int, Origin]]:
         """(t, x) -> the logged signals, discrete outputs held."""
-        return self.function("signals", self.outputs(self.closure(self.log_atoms, set()), set())
-                             + [(self.log_return, None)])
+        return self.function("signals", self.output_lines(self.steps("signals")) + [(self.log_return, None)])
 
     def major_update(self) -> tuple[str, dict[int, Origin]]:
         """(t, x) -> None: the MAJOR blocks' states updated after an accepted step."""
@@ -343,11 +332,11 @@ class Generator:
         """mode_update (setting: the modes set from the blocks' modes after an accepted step; True when
         one changed) or mode_check (whether one would change at (t, x), setting nothing: to locate a
         switch inside a step)."""
-        modal = sorted(self.plan.m_slices)
-        body = self.outputs(self.closure(self.driver_atoms(modal), set()), set()) + [("changed = False", None)]
-        for i in modal:
+        steps = self.steps("modes")
+        body = self.output_lines(steps) + [("changed = False", None)]
+        for how, i, _ in (s for s in steps if s.role == "modes"):
             a, b = self.plan.m_slices[i]
-            if i in self.kernels and self.kernels[i].modes:
+            if how == "kernel":
                 body += self.kernel_lines(i, "modes")
                 if self.batch:  # rows of arrays, compared as one
                     new = "(" + "".join(f"nm{k}, " for k in range(a, b)) + ")"
@@ -437,6 +426,7 @@ def compile_plan(plan: ExecutionPlan, params: dict[int, Params] | None = None, *
     Z = _initial(plan, plan.z_slices, plan.n_z, "x0")
     H: list = [0.0] * len(gen.held_index)
     ns.update(Z=Z, H=H, M=_initial(plan, plan.m_slices, plan.n_m, "m0"))
+    ns.update(loop_namespace(plan, P, batch=not fused))  # SOLVE, for the algebraic loops (gflow.algebraic)
     made = {"rhs": gen.rhs(), "signals": gen.signals(), "major_update": gen.major_update(), "init": gen.init()}
     if fused and 0 < plan.n_x <= FLOAT_STEP_STATES:  # the same rhs on floats in and out, for float_step
         made["rhs_floats"] = gen.rhs_floats()

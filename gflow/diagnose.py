@@ -25,6 +25,9 @@ def evaluate_step_by_step(system: CompiledSystem, t: float, x):
     atoms = plan.checked.atoms
     held = getattr(getattr(system, "_gen", None), "held_index", {})
     vals: dict[tuple[int, int], object] = {}
+    if plan.algebraic_loops:  # the loops' cut signals at their last solution, read before their blocks compute them
+        from .algebraic import last_solutions
+        vals.update(last_solutions(system))
     Z = system.Z
     for i in plan.order:
         info = atoms[i].info

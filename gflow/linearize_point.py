@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .algebraic import solve_on_values
 from .linearize_models import LinearizationError, OperatingPoint
 
 REST_BEFORE_S = 1e-9   # at rest, sources are evaluated this long (relative) before the start
@@ -18,10 +19,11 @@ def evaluate_signals(plan, t: float, x: np.ndarray, z: np.ndarray,
     replace, add = replace or {}, add or {}
     atoms = plan.checked.atoms
     vals: dict[tuple[int, int], float] = {}
-    for i in plan.order:
+
+    def compute(i: int) -> None:
         info = atoms[i].info
         if not info.outputs:
-            continue
+            return
         st = state_of(plan, i, x, z)
         u = tuple(vals[d] for d in atoms[i].drivers) if info.feedthrough else None
         ti = t if (t_sources is None or info.inputs) else t_sources
@@ -34,6 +36,13 @@ def evaluate_signals(plan, t: float, x: np.ndarray, z: np.ndarray,
             elif key in add:
                 v = v + add[key]
             vals[key] = v
+
+    for i in plan.order:
+        loop = plan.loop_of.get(i)
+        if loop is None:
+            compute(i)
+        elif i == loop.blocks[0]:  # an algebraic loop: solved for its cut signals, as a run solves it
+            solve_on_values(plan, loop, t, vals, compute)
     return vals
 
 

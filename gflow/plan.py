@@ -1,4 +1,4 @@
-"""The execution plan: the block graph (networkx), feedthrough order, algebraic loops, state layout.
+"""The execution plan: the block graph, feedthrough order, algebraic loops, state layout.
 
 build_plan turns a CheckedDiagram into an ExecutionPlan; the hot path is compiled from it
 once by gflow.compile. The algebraic-loop search is gflow.loops, which the checker also runs.
@@ -8,18 +8,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import networkx as nx
-
 from .block import MAJOR, BlockInfo
 from .check import CheckedDiagram
 from .errors import DiagnosticSink
-from .loops import feedthrough_graph, report_algebraic_loops
+from .loops import (AlgebraicLoop, feedthrough_graph, order_blocks, refuse_vector_cuts, report_algebraic_loops,
+                    warn_solved_loops)
 
 
 @dataclass
 class ExecutionPlan:
     checked: CheckedDiagram
-    graph: nx.MultiDiGraph                   # every wire, atom -> atom
     order: list[int]                         # output evaluation order (feedthrough respected)
     x_slices: dict[int, tuple[int, int]]     # continuous state of each stateful continuous block
     z_slices: dict[int, tuple[int, int]]     # discrete state of sampled and MAJOR blocks
@@ -34,6 +32,25 @@ class ExecutionPlan:
     # stateless blocks fed only by sampled signals (or by such blocks): constant between the hits of
     # these rates, so computed at those hits and held, as Simulink's inherited sample times
     inherited: dict[int, frozenset] = field(default_factory=dict)
+    # algebraic loops solved at each evaluation (algebraic_loops: solve or warn), each where its first block
+    # stands in `order`; loop_of: block -> its loop. A system with one has no C form (gflow.native).
+    algebraic_loops: list[AlgebraicLoop] = field(default_factory=list)
+    loop_of: dict[int, AlgebraicLoop] = field(default_factory=dict)
+
+    @property
+    def graph(self):
+        """Every wire, atom -> atom, as a networkx MultiDiGraph (built when asked, so that a run does
+        not import networkx)."""
+        import networkx as nx
+        g = nx.MultiDiGraph()
+        atoms = self.checked.atoms
+        for i, a in enumerate(atoms):
+            g.add_node(i, name=a.info.name)
+        for i, a in enumerate(atoms):
+            for k, drv in enumerate(a.drivers):
+                if drv is not None:
+                    g.add_edge(drv[0], i, src_port=drv[1], dst_port=k, pos=a.wire_pos[k])
+        return g
 
     @property
     def atoms(self) -> list[BlockInfo]:
@@ -44,11 +61,17 @@ class ExecutionPlan:
         return "continuous" if t is None else "major" if t == MAJOR else "discrete"
 
     def sizes(self) -> str:
-        """'5 blocks, 4 continuous states, 0 discrete states', in the singular where it is one."""
+        """'5 blocks, 4 continuous states, 0 discrete states' (', 1 algebraic loop solved (err -> k -> err)'
+        where there are some), in the singular where it is one."""
         def n(k: int, what: str) -> str:
             return f"{k} {what}" + ("" if k == 1 else "s")
+        loops = ""
+        if self.algebraic_loops:
+            more = "; ..." if len(self.algebraic_loops) > 3 else ""
+            shown = "; ".join(lp.text() for lp in self.algebraic_loops[:3]) + more
+            loops = f", {n(len(self.algebraic_loops), 'algebraic loop')} solved ({shown})"
         return (f"{n(len(self.checked.atoms), 'block')}, {n(self.n_x, 'continuous state')}, "
-                f"{n(self.n_z, 'discrete state')}")
+                f"{n(self.n_z, 'discrete state')}{loops}")
 
     def describe(self) -> str:
         """A human-readable listing of the plan (for `gflow check --plan`)."""
@@ -78,6 +101,8 @@ class ExecutionPlan:
                 extra.append("continuous" if t is None else "each step" if t == MAJOR else f"every {t[0]:g} s")
             extra.append("feedthrough" if info.feedthrough else "no feedthrough")
             lines.append(f"  {k + 1:3d}. {info.name} ({info.block.type_name}): " + ", ".join(extra))
+        for lp in self.algebraic_loops:
+            lines.append(f"{lp.describe()}: solved by Newton's method at each evaluation")
         return "\n".join(lines)
 
 
@@ -86,27 +111,36 @@ def build_plan(checked: CheckedDiagram, sink: DiagnosticSink | None = None) -> E
     own = sink is None
     sink = sink or DiagnosticSink()
     atoms = checked.atoms
-    g = nx.MultiDiGraph()
-    links = []
-    for i, a in enumerate(atoms):
-        g.add_node(i, name=a.info.name)
+    links, edges = [], []
     for i, a in enumerate(atoms):
         for k, drv in enumerate(a.drivers):
             if drv is None:
                 continue
             src, out = drv
-            g.add_edge(src, i, src_port=out, dst_port=k, pos=a.wire_pos[k])
             if a.info.feedthrough:
+                edges.append((src, out, i))
                 links.append((src, i, f"{atoms[src].info.name}.{atoms[src].info.outputs[out].name}",
                               f"{a.info.name}.{a.info.inputs[k].name}", a.wire_pos[k]))
     ft = feedthrough_graph([a.info.name for a in atoms], links)
-    report_algebraic_loops(ft, sink)
+    how = checked.settings.algebraic_loops
+    if how == "error":
+        report_algebraic_loops(ft, sink)
     if own:
         sink.raise_if_errors()
     if sink.has_errors:
         return None
-    # stable topological order: among ready blocks, keep the file's order
-    order = list(nx.lexicographical_topological_sort(ft, key=lambda n: n))
+    # stable topological order: among ready blocks, keep the file's order; a loop where its first block stands
+    items = order_blocks(range(len(atoms)), edges, lambda i: atoms[i].info.name,
+                         lambda i, j: f"{atoms[i].info.name}.{atoms[i].info.outputs[j].name}")
+    loops = [it for it in items if isinstance(it, AlgebraicLoop)]
+    order = [j for it in items for j in (it.blocks if isinstance(it, AlgebraicLoop) else (it,))]
+    if how == "warn":
+        warn_solved_loops(ft, loops, sink)
+    refuse_vector_cuts(ft, loops, lambda i: atoms[i].info.block.vector_valued(atoms[i].info.params), sink)
+    if own:
+        sink.raise_if_errors()
+    if sink.has_errors:
+        return None
     x_slices, z_slices = {}, {}
     n_x = n_z = 0
     rate_blocks: dict[tuple[float, float], list[int]] = {}
@@ -126,7 +160,9 @@ def build_plan(checked: CheckedDiagram, sink: DiagnosticSink | None = None) -> E
             else:
                 rate_blocks.setdefault(info.timing, []).append(i)
     rates = sorted(rate_blocks, key=lambda r: (r[0], r[1]))
-    plan = ExecutionPlan(checked, g, order, x_slices, z_slices, n_x, n_z, rates, rate_blocks, major)
+    plan = ExecutionPlan(checked, order, x_slices, z_slices, n_x, n_z, rates, rate_blocks, major)
+    plan.algebraic_loops = loops
+    plan.loop_of = {i: lp for lp in loops for i in lp.blocks}
     for i, a in enumerate(atoms):
         if a.info.n_modes:
             plan.m_slices[i] = (plan.n_m, plan.n_m + a.info.n_modes)

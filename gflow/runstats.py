@@ -50,6 +50,13 @@ class RunStats:
     span: float = 0.0                   # the run's length, s
     tiny_limit: float = 0.0             # a step shorter than this may be tiny (0: none is, fixed step)
     tiny_run: int = 0                   # tiny steps in a row; -1: no block switches, the run is never stuck
+    backend: str = ""                   # the loop that ran: "c" or "python" (gflow.native.segment)
+    loops: list = field(default_factory=list)  # gflow.algebraic.LoopCounts of each algebraic loop solved
+
+    def watch_loops(self, solvers) -> None:
+        """Count the algebraic loops' solves and Newton iterations here (solvers: the system's LOOPS, or None)."""
+        if solvers is not None:
+            solvers.reset(self.loops.append)
 
     def watch_steps(self, span: float, adaptive: bool) -> None:
         """Count tiny steps of an adaptive run over span seconds (a fixed-step run has none)."""
@@ -145,7 +152,8 @@ class RunStats:
 
     def summary(self) -> str:
         """The run in a line (solver, steps, rejections, evaluations, step range, hits, wall time), then
-        a line for each thing worth knowing: switches located, steps forced at min_step, chatter, warnings."""
+        a line for each thing worth knowing: switches located, steps forced at min_step, algebraic loops
+        solved, chatter, warnings."""
         steps = (f"step {self.min_step_used:.3g}..{self.max_step_used:.3g} s" if self.steps else "no step taken")
         s = (f"solver {self.solver}: {self.steps} steps, {self.rejected} rejected, "
              f"{self.nfev} derivative evaluations, {steps}, "
@@ -159,6 +167,7 @@ class RunStats:
             more = "" if len(self.forced_times) <= 5 else ", ..."
             s += (f"\n  warning: {self.forced_at_min_step} steps accepted at min_step with the error above "
                   f"tolerance (at t = {times}{more} s): loosen rtol/atol or lower min_step")
+        s += "".join(f"\n  {c.line()}" for c in self.loops)
         chatter = self.chatter()
         s += f"\n  {chatter}" if chatter else ""
         return s + "".join(f"\n  {w}" for w in self.warnings)

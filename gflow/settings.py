@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from .errors import NOWHERE, DiagnosticSink, Pos, did_you_mean
@@ -17,6 +17,8 @@ DEFAULT_OUTPUT_POINTS = 1000   # adaptive runs without output_step log this many
 MIN_STEP_FRACTION = 1e-12      # default min_step, as a fraction of max(span, 1 s)
 MAX_STEP_FRACTION = 1 / 50     # default max_step, as a fraction of the span
 COMMAND_LINE = Pos("<command line>")
+ALGEBRAIC_LOOPS = ("solve", "warn", "error")  # what a loop of direct-feedthrough blocks gets
+DISCRETIZE = ("tustin", "zoh", "backward_euler")  # --target deployed: continuous blocks made discrete (gflow.deploy)
 
 
 @dataclass
@@ -30,6 +32,12 @@ class SimSettings:
     rtol: float = 1e-3
     atol: float = 1e-6
     output_step: float | None = None   # logging grid (None: step)
+    algebraic_loops: str = field(default="solve", metadata={"doc": (  # ALGEBRAIC_LOOPS (gflow.algebraic)
+        "a loop of direct-feedthrough blocks: solve (Newton's method at each evaluation, noted in the "
+        "run's summary), warn (solve, and warn at check time) or error (refuse the diagram, E201)")})
+    discretize: str = field(default="tustin", metadata={"doc": (  # DISCRETIZE (gflow.deploy.discretize)
+        "--target deployed: how the continuous blocks of the chip's part are made discrete at its tick: "
+        "tustin, zoh or backward_euler")})
 
     @property
     def tableau(self):
@@ -112,6 +120,23 @@ def _check_entries(entries: dict[str, Value], sink: DiagnosticSink, sec: Pos) ->
             continue
         if v.value is INVALID:
             continue  # unreadable: the loader said why
+        if k == "algebraic_loops":
+            if v.value not in ALGEBRAIC_LOOPS:
+                sink.error(v.pos, "E123", f"bad value for simulation setting 'algebraic_loops': {v.value!r}",
+                           why="solve (Newton's method at each evaluation, a note in the run's summary), warn "
+                               "(solve, with a warning) or error (refuse the diagram, E201)",
+                           fix=did_you_mean(str(v.value), ALGEBRAIC_LOOPS) or "write solve, warn or error")
+                continue
+            s.algebraic_loops = v.value
+            continue
+        if k == "discretize":
+            if v.value not in DISCRETIZE:
+                sink.error(v.pos, "E123", f"bad value for simulation setting 'discretize': {v.value!r}",
+                           why="--target deployed discretizes continuous blocks by tustin (the default), zoh or "
+                               "backward_euler", fix=did_you_mean(str(v.value), DISCRETIZE) or "write tustin")
+                continue
+            s.discretize = v.value
+            continue
         if k == "solver":
             name = str(v.value)
             if name not in SOLVERS:

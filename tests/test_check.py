@@ -227,7 +227,7 @@ def test_algebraic_loop_is_the_plans_to_report_unless_the_check_finds_other_mist
     checked, diags = diagnose(looped)
     assert diags == [] and checked is not None  # the plan reports it: see test_plan for E201
     # with another mistake no plan is built, so the checker reports the loop itself, in the same run
-    checked, diags = diagnose(looped + "log: [bean.y]\n")
+    checked, diags = diagnose(looped + "log: [bean.y]\n", overrides={"algebraic_loops": "error"})
     assert checked is None and [(d.code, d.pos.line) for d in diags] == [("E201", 11), ("E114", 15)]
     assert diags[0].what == "algebraic loop: err -> pid -> sat -> beam -> err"
 

@@ -16,6 +16,7 @@ from gflow.loader import load_diagram_text
 from gflow.plan import build_plan
 
 load_library()
+REFUSE = {"algebraic_loops": "error"}  # today's E201 (the default solves a loop: tests/test_algebraic.py)
 
 
 def plan_of(text: str):
@@ -26,7 +27,7 @@ def plan_of(text: str):
 def loop_errors(text: str):
     sink = DiagnosticSink()
     d = load_diagram_text(textwrap.dedent(text), "d.yaml")
-    checked = check_diagram(d, sink)
+    checked = check_diagram(d, sink, overrides=REFUSE)
     assert checked is not None, "\n".join(map(str, sink.items))
     assert build_plan(checked, sink) is None
     return sink.items
@@ -126,7 +127,7 @@ def test_a_loop_through_a_subsystem_names_the_inner_blocks(tmp_path):
           - sub.o -> err.u2
         """))
     with pytest.raises(DiagramError) as e:
-        api.check(str(tmp_path / "top.yaml"))
+        api.check(str(tmp_path / "top.yaml"), settings=REFUSE)
     (d,) = e.value.errors
     assert d.code == "E201" and d.what == "algebraic loop: err -> sub/k -> err"
 
@@ -220,7 +221,7 @@ def all_errors(text: str, path="d.yaml"):
     """Every error of loading, checking and (when the check passes) planning, as `gflow check` gives them."""
     sink = DiagnosticSink()
     d = load_diagram_text(textwrap.dedent(text), path, sink)
-    checked = check_diagram(d, sink)
+    checked = check_diagram(d, sink, overrides=REFUSE)
     if checked is not None:
         build_plan(checked, sink)
     return sorted((x for x in sink.items if x.severity == "error"), key=lambda x: x.sort_key())
@@ -281,8 +282,8 @@ def test_a_wire_that_does_not_resolve_does_not_close_a_loop():
 def test_a_loop_is_reported_once_by_the_api_and_by_the_checker_alone(tmp_path):
     text = GAIN_LOOP.replace("ref: {type: step}", "ref: {type: stpe}")
     (tmp_path / "d.yaml").write_text(text)
-    for run in (lambda: check_diagram(load_diagram_text(text, "d.yaml")),  # no sink: raises at the end
-                lambda: api.check(str(tmp_path / "d.yaml"))):                # check, then no plan
+    for run in (lambda: check_diagram(load_diagram_text(text, "d.yaml"), overrides=REFUSE),  # no sink: raises
+                lambda: api.check(str(tmp_path / "d.yaml"), settings=REFUSE)):  # check, then no plan
         with pytest.raises(DiagramError) as e:
             run()
         assert [d.code for d in e.value.errors] == ["E102", "E201"]
@@ -312,7 +313,7 @@ def test_a_loop_inside_a_subsystem_is_reported_with_a_mistake_of_the_top(tmp_pat
           - ref -> sub.i
         """))
     with pytest.raises(DiagramError) as e:
-        api.check(str(tmp_path / "top.yaml"))
+        api.check(str(tmp_path / "top.yaml"), settings=REFUSE)
     by_code = {d.code: d for d in e.value.errors}
     assert sorted(by_code) == ["E120", "E201"] and len(e.value.errors) == 2
     assert by_code["E201"].what == "algebraic loop: sub/s -> sub/k -> sub/s"

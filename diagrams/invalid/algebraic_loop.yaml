@@ -1,5 +1,5 @@
-# err -> gain -> sat -> err: every block on the cycle has direct feedthrough.
-gflow: 1
+gflow: 1  # err -> gain -> sat -> err: every block on the cycle has direct feedthrough,
+simulation: {algebraic_loops: error}  # and the diagram asks for today's error (the default solves the loop)
 blocks:
   ref:  {type: step}
   err:  {type: sum, signs: "+-"}

@@ -1,7 +1,7 @@
 # Two independent mistakes, both reported in one run: a misspelt parameter, and an algebraic
 # loop err -> kp -> sat -> sensor -> err (the sensor reads sat.y, not plant.y, and a gain has no dynamics).
 gflow: 1
-simulation: {stop: 1.0, solver: rk4, step: 1.0e-3}
+simulation: {stop: 1.0, solver: rk4, step: 1.0e-3, algebraic_loops: error}
 blocks:
   ref:    {type: step, finall: 1.0}
   err:    {type: sum, signs: "+-"}
