@@ -211,6 +211,34 @@ class PID(KernelMethods, Block):
         return Kernel(output=tuple((errors if u_fed(p) else []) + out),
                       derivative=tuple(errors + ([f"w3 = {v}"] if need_v else []) + der), modes=modes)
 
+    def tick_arithmetic(self, p, w):
+        """The sampled form as statements (on the chip, gflow/deploy): the output, and as `dx<k>` the next
+        state (run after the output, whose temporaries it reads), computing what output() and update()
+        compute, limits and anti-windup included."""
+        if not p.discrete:
+            return None
+        if p.setpoint_weighting:
+            errors = [f"w5 = {w.lit(p.b)} * u0 - u1", "w6 = u0 - u1", f"w7 = {w.lit(p.c)} * u0 - u1"]
+            ep, ei, ed = "w5", "w6", "w7"
+        else:
+            errors, ep, ei, ed = [], "u0", "u0", "u0"
+        lo, hi = w.lit(p.lo), w.lit(p.hi)
+        clip = f"{lo} if w3 < {lo} else {hi} if w3 > {hi} else w3"
+        body = errors + [f"w1 = {w.lit(p.kiT)} * {ei}", f"w2 = {w.lit(p.fd)} * x1 + {w.lit(p.gd)} * ({ed} - x2)",
+                         f"w3 = x0 + w1 + {w.lit(p.kp)} * {ep} + w2"]
+        if self.direct_feedthrough(p):
+            out = body + [f"y0 = {clip}" if p.limited else "y0 = w3"]
+        else:  # no gain: the output is the held integral
+            out = [f"y0 = {clip.replace('w3', 'x0')}" if p.limited else "y0 = x0"]
+        if p.mode == "clamping":
+            step = f"w4 = 0.0 if (w3 > {hi} and w1 > 0.0) or (w3 < {lo} and w1 < 0.0) else w1"
+        elif p.mode == "back_calculation":
+            step = f"w4 = w1 + {w.lit(p.kb * p.T)} * (({clip}) - w3)"
+        else:
+            step = "w4 = w1"
+        again = [] if self.direct_feedthrough(p) else body
+        return Kernel(output=tuple(out), derivative=tuple(again + [step, "dx0 = x0 + w4", "dx1 = w2", f"dx2 = {ed}"]))
+
     def update(self, t, x, u, p):
         v, rate, d, ed = self._sampled(x, u, p)
         z = np.empty_like(x)

@@ -21,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 from gflow.block import Block, Param, Port
+from gflow.codegen.literals import float_text
+from gflow.kernel import Kernel
 from gflow.iodecl import ANALOG_IN, AT_ONCE, DIGITAL_OUT, LINE_IN, NEXT_TICK, PWM_OUT, IODecl
 from gflow.params import FLOAT, INT, STR, VECTOR
 
@@ -132,6 +134,13 @@ class AnalogIn(Block):
     def update(self, t, x, u, p):
         return x.copy()  # held: the reading changes only when a device hands in a new one
 
+    def arithmetic(self, p, w):
+        """On the chip (gflow/deploy): u<k>, the ADC count of channel k this tick, to y<k> (volts, as
+        the twin's counts * vref / divisor, or the count itself)."""
+        if p.unit == "counts":
+            return Kernel(output=tuple(f"y{k} = u{k}" for k in range(len(p.channel_list))))
+        return Kernel(output=tuple(f"y{k} = u{k} * {w.lit(p.scale)}" for k in range(len(p.channel_list))))
+
 
 class PWMOut(Block):
     """Drives PWM pins from a signed voltage command: one pin, or an MDD3A's two (A forward, B backward).
@@ -184,6 +193,21 @@ class PWMOut(Block):
         z = np.empty_like(x)
         z[0] = signed_duty(u[0], p.supply, p.bidirectional)
         return z
+
+    def arithmetic(self, p, w):
+        """On the chip (gflow/deploy): the command u0 to y0, the applied volts (as output), and y1.. the
+        duty of each pin (0..255, as signed_duty: A forward, B backward; a NaN command gives 0)."""
+        supply = float_text(p.supply)  # a divisor: a literal of the form, not a tunable value
+        if p.bidirectional:
+            mag = [f"w0 = abs(u0) / {supply}"]
+            duties = ["y1 = w2 if u0 >= 0.0 else 0.0", "y2 = w2 if u0 < 0.0 else 0.0"]
+            signed = "w3 = -w2 if u0 < 0.0 else w2"
+        else:
+            mag = [f"w0 = (0.0 if u0 < 0.0 else u0) / {supply}"]
+            duties = ["y1 = w2 if w2 >= 0.0 else 0.0"]
+            signed = "w3 = w2"
+        return Kernel(output=tuple(mag + ["w1 = 1.0 if w0 > 1.0 else w0", f"w2 = floor({float(DUTY_MAX)!r} * w1 + 0.5)",
+                                          signed, f"y0 = w3 * {w.lit(p.volts_per_duty)}"] + duties))
 
 
 class DigitalOut(Block):
