@@ -4,8 +4,13 @@
 #                      fail if over the limits below
 #   make host-test     compile the protocol core with g++ and run it against the shared vectors
 #   make sim           build the simavr harness build/sim/harness (needs libsimavr-dev)
-#   make check         all three
+#   make check         host-test, deployed-host-test, all and sim
 #   make flash PORT=/dev/ttyUSB0 [UPLOAD_BAUD=57600]   upload with avrdude (Nano bootloader)
+#   make deployed MODEL_DIR=DIR [DEPLOY_OUT=DIR]   build the deployed image (gflow_deployed/)
+#                      around DIR/model.h and DIR/model.c into DEPLOY_OUT (build/deployed),
+#                      print flash/RAM use, fail over the limits
+#   make flash-deployed MODEL_DIR=DIR PORT=...      upload the deployed image
+#   make deployed-host-test   the deployed image's listener on the host (g++, fakes)
 #   V=1                show the full compiler command lines
 #
 # Packages (Debian/Ubuntu): gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev
@@ -82,7 +87,7 @@ Q := @
 say = @echo "  $(1)	$(2)";
 endif
 
-.PHONY: all size host-test sim check flash clean
+.PHONY: all size host-test sim check flash clean deployed deployed-size deployed-host-test flash-deployed FORCE
 
 all: $(HEX) size
 
@@ -117,10 +122,9 @@ $(HEX): $(ELF)
 	$(call say,HEX,$@)$(AVR_OBJCOPY) -O ihex -R .eeprom $< $@
 
 # Flash = .text + .data (initial values are stored in flash); static RAM = .data + .bss +
-# .noinit. Fails when either exceeds its budget.
-size: $(ELF)
-	@$(AVR_SIZE) -A $(ELF) | awk -v flash_limit=$(FLASH_LIMIT) -v ram=$(RAM_SIZE) \
-	    -v margin=$(STACK_MARGIN) -v elf=$(ELF) ' \
+# .noinit. Fails when either exceeds its budget. $(call size_check,ELF)
+size_check = @$(AVR_SIZE) -A $(1) | awk -v flash_limit=$(FLASH_LIMIT) -v ram=$(RAM_SIZE) \
+	    -v margin=$(STACK_MARGIN) -v elf=$(1) ' \
 	  $$1 == ".text" || $$1 == ".data" { flash += $$2 } \
 	  $$1 == ".data" || $$1 == ".bss" || $$1 == ".noinit" { sram += $$2 } \
 	  END { \
@@ -130,6 +134,9 @@ size: $(ELF)
 	    if (flash > flash_limit) { print "error: flash use exceeds " flash_limit " bytes"; exit 1 } \
 	    if (sram > ram_limit) { print "error: static RAM use exceeds " ram_limit " bytes"; exit 1 } \
 	  }'
+
+size: $(ELF)
+	$(call size_check,$(ELF))
 
 $(HOST_TEST): test/host_test.cpp $(SKETCH)/linx_core.cpp $(SKETCH)/linx_core.h $(SKETCH)/linx_protocol.h
 	@mkdir -p $(@D)
@@ -144,12 +151,72 @@ $(HARNESS): sim/harness.c
 
 sim: $(HARNESS)
 
-check: host-test all sim
+check: host-test deployed-host-test all sim
 
 flash: $(HEX)
 	$(AVRDUDE) -p $(MCU) -c arduino -P $(PORT) -b $(UPLOAD_BAUD) -D -U flash:w:$(HEX):i
 
+# ---- The deployed image: a model (model.h, model.c) ticked from Timer2 -------------------
+DEPLOY_SKETCH := gflow_deployed
+DEPLOY_OUT    := $(BUILD)/deployed
+DEPLOY_OBJ    := $(DEPLOY_OUT)/obj
+DEPLOY_ELF    := $(DEPLOY_OUT)/$(DEPLOY_SKETCH).elf
+DEPLOY_HEX    := $(DEPLOY_OUT)/$(DEPLOY_SKETCH).hex
+DEPLOY_OBJS   := $(DEPLOY_OBJ)/$(DEPLOY_SKETCH).ino.o $(DEPLOY_OBJ)/deployed_core.cpp.o \
+                 $(DEPLOY_OBJ)/model.c.o
+# The model's id: the first 8 hex digits of sha256(model.h + model.c), in the device name.
+MODEL_ID       = $(shell cat $(MODEL_DIR)/model.h $(MODEL_DIR)/model.c | sha256sum | cut -c1-8)
+DEPLOY_STAMP  := $(DEPLOY_OUT)/model.id
+DEPLOY_CPPFLAGS = $(AVR_CPPFLAGS) -I$(MODEL_DIR) -I$(DEPLOY_SKETCH) -DGF_MODEL_ID=0x$(MODEL_ID)UL
+
+# Rewritten only when the model changes, so a switch of MODEL_DIR rebuilds what depends on it.
+$(DEPLOY_STAMP): FORCE
+	@test -n "$(MODEL_DIR)" -a -f "$(MODEL_DIR)/model.h" -a -f "$(MODEL_DIR)/model.c" || \
+	  { echo "error: MODEL_DIR=... must name a folder holding model.h and model.c (got '$(MODEL_DIR)')"; exit 2; }
+	@mkdir -p $(@D)
+	@echo "$(MODEL_ID) $(abspath $(MODEL_DIR))" | cmp -s - $@ || echo "$(MODEL_ID) $(abspath $(MODEL_DIR))" > $@
+
+$(DEPLOY_OBJ)/$(DEPLOY_SKETCH).ino.o: $(DEPLOY_SKETCH)/$(DEPLOY_SKETCH).ino $(DEPLOY_STAMP)
+	@mkdir -p $(@D)
+	$(call say,CXX,$<)$(AVR_CXX) $(DEPLOY_CPPFLAGS) $(AVR_CXXFLAGS) $(FW_WARNINGS) -x c++ -c $< -o $@
+
+$(DEPLOY_OBJ)/deployed_core.cpp.o: $(DEPLOY_SKETCH)/deployed_core.cpp
+	@mkdir -p $(@D)
+	$(call say,CXX,$<)$(AVR_CXX) $(AVR_CPPFLAGS) $(AVR_CXXFLAGS) $(FW_WARNINGS) -c $< -o $@
+
+# The generated C is held to -Wall, not to -Werror.
+$(DEPLOY_OBJ)/model.c.o: $(DEPLOY_STAMP)
+	@mkdir -p $(@D)
+	$(call say,CC,$(MODEL_DIR)/model.c)$(AVR_CC) $(DEPLOY_CPPFLAGS) $(AVR_CFLAGS) -std=gnu99 -Wall \
+	  -ffp-contract=off -c $(MODEL_DIR)/model.c -o $@
+
+$(DEPLOY_ELF): $(DEPLOY_OBJS) $(BUILD)/libcore.a
+	$(call say,LD,$@)$(AVR_CC) $(AVR_LDFLAGS) $(DEPLOY_OBJS) $(BUILD)/libcore.a -lm -o $@
+
+$(DEPLOY_HEX): $(DEPLOY_ELF)
+	$(call say,HEX,$@)$(AVR_OBJCOPY) -O ihex -R .eeprom $< $@
+
+deployed: $(DEPLOY_HEX) deployed-size
+
+deployed-size: $(DEPLOY_ELF)
+	$(call size_check,$(DEPLOY_ELF))
+
+DEPLOY_HOST_TEST := $(BUILD)/host/deployed_host_test
+
+$(DEPLOY_HOST_TEST): test/deployed_host_test.cpp $(DEPLOY_SKETCH)/deployed_core.cpp $(DEPLOY_SKETCH)/deployed_core.h \
+                     $(DEPLOY_SKETCH)/deployed_protocol.h $(SKETCH)/linx_protocol.h
+	@mkdir -p $(@D)
+	$(call say,HOSTCXX,$@)$(HOST_CXX) $(HOST_CXXFLAGS) test/deployed_host_test.cpp $(DEPLOY_SKETCH)/deployed_core.cpp -o $@
+
+deployed-host-test: $(DEPLOY_HOST_TEST)
+	$(DEPLOY_HOST_TEST)
+
+flash-deployed: $(DEPLOY_HEX)
+	$(AVRDUDE) -p $(MCU) -c arduino -P $(PORT) -b $(UPLOAD_BAUD) -D -U flash:w:$(DEPLOY_HEX):i
+
+FORCE:
+
 clean:
 	rm -rf $(BUILD)
 
--include $(CORE_OBJS:.o=.d) $(FW_OBJS:.o=.d)
+-include $(CORE_OBJS:.o=.d) $(FW_OBJS:.o=.d) $(DEPLOY_OBJS:.o=.d)

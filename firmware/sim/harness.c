@@ -6,6 +6,11 @@
  * stdout carries machine-readable lines only (simavr's own chatter is sent to stderr):
  *   PTY /dev/pts/N                  first line: the serial port to open
  *   BAUD <nominal> <actual>         whenever the firmware (re)configures UART0
+ *   RESET watchdog sim_s=...        the watchdog reset the chip (it runs on from its reset)
+ *   TICKS n=... min=... mean=... max=... entry_max=...   before EXIT, when the firmware
+ *                                   marked ticks (gflow_deployed: GPIOR0 = 1 as a tick
+ *                                   begins, 2 at its end, 0 for no tick); cycles from the
+ *                                   Timer2 compare match that made the tick due to its end
  *   EXIT <reason> sim_s=... wall_s=... max_lag_ms=... reanchors=...   last line
  * stdin accepts commands, one a line:
  *   adc <channel> <volts>           set a constant voltage on A<channel>
@@ -61,6 +66,10 @@
 #define REG_UCSR0B 0xC1
 #define REG_UBRR0L 0xC4
 #define REG_UBRR0H 0xC5
+#define REG_GPIOR0 0x3E
+#define REG_MCUSR 0x54
+#define BIT_WDRF 3
+#define TIMER2_COMPA_VECTOR 7 /* TIMER2_COMPA_vect_num */
 #define BIT_U2X0 1
 #define BIT_RXEN0 4
 #define BIT_TXEN0 3
@@ -116,6 +125,7 @@ typedef struct {
   const char* elf_path;
   const char* pwm_csv_path;
   const char* uart_log_path;
+  const char* tick_csv_path;
   double speed;          /* 1 real time, 0 unthrottled, else a factor */
   double duration_s;     /* 0: until stopped */
   double vcc;
@@ -147,6 +157,13 @@ typedef struct {
   double max_lag_s;
   unsigned reanchors;
   unsigned ticks;
+  /* ticks the firmware marked (GPIOR0) */
+  FILE* tick_csv;
+  avr_cycle_count_t tick_due, tick_entry;
+  unsigned long marked, wdt_resets;
+  int wdrf_seen;
+  avr_cycle_count_t marked_min, marked_max, entry_max;
+  double marked_sum;
 } harness_t;
 
 static harness_t H;
@@ -332,7 +349,8 @@ static void beam_step(double dt) {
 /* ---- UART observation ---------------------------------------------------------------- */
 
 static const uint32_t STANDARD_BAUDS[] = {300, 600, 1200, 2400, 4800, 9600, 14400,
-                                          19200, 28800, 31250, 38400, 57600, 115200};
+                                          19200, 28800, 31250, 38400, 57600, 115200,
+                                          250000, 500000, 1000000};
 
 static void observe_baud(void) {
   const uint8_t* d = H.avr->data;
@@ -365,6 +383,48 @@ static void on_rx_pending(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq;
   (void)param;
   if (value) fprintf(H.uart_log, "%llu,rxc,\n", (unsigned long long)H.avr->cycle);
+}
+
+/* ---- Tick marks ------------------------------------------------------------------------ */
+
+/* The Timer2 compare match that makes a tick due: its interrupt becomes pending. */
+static void on_tick_due(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  (void)param;
+  if (value) H.tick_due = H.avr->cycle;
+}
+
+/* GPIOR0 writes: 1 a tick (or a base period of a divided rate) begins, 2 a tick ended, 0 it was
+ * no tick. A tick runs with interrupts enabled, so marks nest: each 1 keeps the compare match
+ * that made it due, each 0 or 2 takes back the latest. */
+#define MARK_DEPTH 8
+static avr_cycle_count_t mark_due[MARK_DEPTH], mark_entry[MARK_DEPTH];
+static int mark_depth = 0;
+
+static void on_gpior0(struct avr_t* avr, avr_io_addr_t addr, uint8_t v, void* param) {
+  (void)param;
+  avr->data[addr] = v;
+  if (v == 1) {
+    if (mark_depth < MARK_DEPTH) {
+      mark_due[mark_depth] = H.tick_due;
+      mark_entry[mark_depth] = avr->cycle;
+    }
+    ++mark_depth;
+    return;
+  }
+  if (mark_depth == 0) return;
+  --mark_depth;
+  if (v != 2 || mark_depth >= MARK_DEPTH) return;
+  avr_cycle_count_t due = mark_due[mark_depth];
+  avr_cycle_count_t cycles = avr->cycle - due, entry = mark_entry[mark_depth] - due;
+  if (H.marked == 0 || cycles < H.marked_min) H.marked_min = cycles;
+  if (cycles > H.marked_max) H.marked_max = cycles;
+  if (entry > H.entry_max) H.entry_max = entry;
+  H.marked_sum += (double)cycles;
+  ++H.marked;
+  if (H.tick_csv)
+    fprintf(H.tick_csv, "%llu,%llu,%llu\n", (unsigned long long)due, (unsigned long long)entry,
+            (unsigned long long)cycles);
 }
 
 /* ---- Control --------------------------------------------------------------------------- */
@@ -431,6 +491,26 @@ static avr_cycle_count_t on_tick(struct avr_t* avr, avr_cycle_count_t when, void
   return when + H.tick_cycles;
 }
 
+/* MCUSR writes: the firmware clears the reset flags early; a watchdog reset's flag is noted. */
+static void on_mcusr(struct avr_t* avr, avr_io_addr_t addr, uint8_t v, void* param) {
+  (void)param;
+  if ((avr->data[addr] >> BIT_WDRF) & 1) H.wdrf_seen = 1;
+  avr->data[addr] = v;
+}
+
+/* A reset of the chip (the watchdog's) clears simavr's cycle timers: the observation tick is
+ * registered again, and the reset is reported. */
+static void on_chip_reset(void) {
+  ++H.wdt_resets;
+  int watchdog = H.wdrf_seen || ((H.avr->data[REG_MCUSR] >> BIT_WDRF) & 1);
+  fprintf(H.ctl, "RESET %s sim_s=%.6f\n", watchdog ? "watchdog" : "other", sim_now_s());
+  H.wdrf_seen = 0;
+  fflush(H.ctl);
+  H.uart_on = 0;
+  mark_depth = 0;
+  avr_cycle_timer_register(H.avr, H.tick_cycles, on_tick, NULL);
+}
+
 /* ---- Set-up ---------------------------------------------------------------------------- */
 
 static void usage(FILE* out) {
@@ -454,6 +534,7 @@ static void usage(FILE* out) {
           "  --uart-log PATH        log UART0 traffic in CPU cycles: cycle,dir,byte with dir\n"
           "                         in (byte reaches the UART), rxc (UART has received a\n"
           "                         byte), out (firmware writes a byte)\n"
+          "  --tick-csv PATH        the firmware's marked ticks: due_cycle,entry_cycles,cycles\n"
           "  --speed X              1 real time (default), 0 as fast as possible, else a\n"
           "                         factor of real time\n"
           "  --duration S           stop after S simulated seconds (default: run until\n"
@@ -482,7 +563,7 @@ static void parse_args(int argc, char** argv) {
   enum {
     OPT_ELF = 1000, OPT_ADC, OPT_ADC_FILE, OPT_BEAM, OPT_BEAM_CHANNEL, OPT_BEAM_OFFSET,
     OPT_BEAM_PINS, OPT_SUPPLY, OPT_PWM_CSV, OPT_RECORD_PERIOD, OPT_UART_LOG, OPT_SPEED,
-    OPT_DURATION, OPT_VCC, OPT_TICK, OPT_HELP
+    OPT_DURATION, OPT_VCC, OPT_TICK, OPT_TICK_CSV, OPT_HELP
   };
   static const struct option options[] = {
       {"elf", required_argument, 0, OPT_ELF},
@@ -500,6 +581,7 @@ static void parse_args(int argc, char** argv) {
       {"duration", required_argument, 0, OPT_DURATION},
       {"vcc", required_argument, 0, OPT_VCC},
       {"tick-us", required_argument, 0, OPT_TICK},
+      {"tick-csv", required_argument, 0, OPT_TICK_CSV},
       {"help", no_argument, 0, OPT_HELP},
       {0, 0, 0, 0}};
   int beam_channel = 0;
@@ -541,6 +623,7 @@ static void parse_args(int argc, char** argv) {
         H.tick_us = parse_double(optarg, "--tick-us");
         if (H.tick_us < 1 || H.tick_us > 10000) die("--tick-us must be 1..10000");
         break;
+      case OPT_TICK_CSV: H.tick_csv_path = optarg; break;
       case OPT_HELP: usage(stdout); exit(0);
       default: usage(stderr); exit(2);
     }
@@ -615,6 +698,15 @@ int main(int argc, char** argv) {
 
   avr_irq_register_notify(avr_io_getirq(H.avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_OUT_TRIGGER),
                           on_adc_trigger, NULL);
+  if (H.tick_csv_path) {
+    H.tick_csv = fopen(H.tick_csv_path, "w");
+    if (!H.tick_csv) die("cannot write %s: %s", H.tick_csv_path, strerror(errno));
+    fprintf(H.tick_csv, "due_cycle,entry_cycles,cycles\n");
+  }
+  avr_irq_t* tick_vector = avr_get_interrupt_irq(H.avr, TIMER2_COMPA_VECTOR);
+  if (tick_vector) avr_irq_register_notify(tick_vector + AVR_INT_IRQ_PENDING, on_tick_due, NULL);
+  avr_register_io_write(H.avr, REG_GPIOR0, on_gpior0, NULL);
+  avr_register_io_write(H.avr, REG_MCUSR, on_mcusr, NULL);
   for (int ch = 0; ch < NUM_ADC; ++ch) set_adc_input(ch, source_volts(ch, 0.0));
 
   H.tick_cycles = avr_usec_to_cycles(H.avr, (uint32_t)H.tick_us);
@@ -626,8 +718,10 @@ int main(int argc, char** argv) {
   clock_gettime(CLOCK_MONOTONIC, &H.wall_start);
   const char* reason = "stopped";
   int status = 0;
+  unsigned long steps = 0;
   for (;;) {
     int state = avr_run(H.avr);
+    if ((++steps & 0xFFF) == 0 && !avr_cycle_timer_status(H.avr, on_tick, NULL)) on_chip_reset();
     if (state == cpu_Done) { reason = "done"; break; }
     if (state == cpu_Crashed) { reason = "crashed"; status = 1; break; }
     if (stop_requested) {
@@ -642,6 +736,11 @@ int main(int argc, char** argv) {
     fclose(H.pwm_csv);
   }
   if (H.uart_log) fclose(H.uart_log);
+  if (H.tick_csv) fclose(H.tick_csv);
+  if (H.marked > 0)
+    fprintf(H.ctl, "TICKS n=%lu min=%llu mean=%.1f max=%llu entry_max=%llu\n", H.marked,
+            (unsigned long long)H.marked_min, H.marked_sum / (double)H.marked,
+            (unsigned long long)H.marked_max, (unsigned long long)H.entry_max);
   fprintf(H.ctl, "EXIT %s sim_s=%.6f wall_s=%.6f max_lag_ms=%.3f reanchors=%u\n", reason, sim_s,
           wall_now_s(), H.max_lag_s * 1e3, H.reanchors);
   fflush(H.ctl);
