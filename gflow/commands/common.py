@@ -38,9 +38,9 @@ def add_set_option(p: argparse.ArgumentParser) -> None:
                    help="change a block parameter, e.g. --set pid.kp=8 --set beam.den=[1,8.1,5994]")
 
 
-def add_target_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--target", choices=("simulation", "hardware"), default="simulation",
-                   help="simulation (default) or hardware: blocks with a 'hardware:' entry use it")
+def add_target_options(p: argparse.ArgumentParser, targets: tuple[str, ...] = ("simulation", "hardware"),
+                       help_: str = "simulation (default) or hardware: blocks with a 'hardware:' entry use it") -> None:
+    p.add_argument("--target", choices=targets, default="simulation", help=help_)
     p.add_argument("--device", dest="devices", action="append", default=[], metavar="NAME=URL",
                    help="override a device's port: a path or a pyserial URL such as socket://127.0.0.1:5555")
 

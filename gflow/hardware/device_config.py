@@ -11,7 +11,9 @@ from gflow.iodecl import ANALOG_IN, DIGITAL_OUT, LINE_IN, PWM_OUT
 PROTOCOLS = ("linx", "serial")
 # the kinds of I/O a device of each protocol serves
 PROTOCOL_KINDS = {"linx": (ANALOG_IN, PWM_OUT, DIGITAL_OUT), "serial": (LINE_IN,)}
-DEVICE_KEYS = ("protocol", "port", "baud", "timeout", "retries", "boot_wait", "custom_command", "doc")
+DEVICE_KEYS = ("protocol", "port", "baud", "timeout", "retries", "boot_wait", "custom_command", "on_host_silent",
+               "host_timeout", "doc")
+ON_HOST_SILENT = ("keep", "stop")   # --target deployed: what the board does when the host falls silent
 # the rates a Nano's LINX listener can be switched to (its UART's standard rates up to its max baud)
 LINX_BAUDS = tuple(b for b in SUPPORTED_BAUDS if b <= MAX_BAUD)
 
@@ -36,6 +38,8 @@ class DeviceConfig:
     retries: int | None = None
     boot_wait_s: float | None = None    # None: 2 s for a device path, 0 for a URL or a pty
     custom_command: bool = True         # linx: use gflow's 0xFC00 where the board has it
+    on_host_silent: str = "keep"        # deployed: keep regulating, or stop (outputs 0), when the host is silent
+    host_timeout_s: float = 0.5         # deployed: ... for this long
     pos: Pos = NOWHERE
 
 
@@ -105,7 +109,8 @@ def parse_device(name: str, entry: dict, pos: Pos, url: str | None = None, baud:
             ("baud", "baud", int, lambda v: v > 0, "a positive whole number, e.g. 115200"),
             ("timeout", "timeout_s", float, lambda v: v > 0, "a positive number of seconds, e.g. 0.25"),
             ("retries", "retries", int, lambda v: v >= 0, "a whole number >= 0, e.g. 2"),
-            ("boot_wait", "boot_wait_s", float, lambda v: v >= 0, "a number of seconds >= 0, e.g. 2.0")):
+            ("boot_wait", "boot_wait_s", float, lambda v: v >= 0, "a number of seconds >= 0, e.g. 2.0"),
+            ("host_timeout", "host_timeout_s", float, lambda v: 0.01 <= v <= 60, "seconds from 0.01 to 60, e.g. 0.5")):
         if key not in values:
             continue
         raw = values[key]
@@ -134,6 +139,13 @@ def parse_device(name: str, entry: dict, pos: Pos, url: str | None = None, baud:
         else:
             problems.append((where("custom_command"), f"device '{name}': custom_command must be true or false", "",
                              "write custom_command: false to never use gflow's 0xFC00"))
+    if "on_host_silent" in values:
+        if values["on_host_silent"] in ON_HOST_SILENT:
+            cfg.on_host_silent = values["on_host_silent"]
+        else:
+            problems.append((where("on_host_silent"), f"device '{name}': on_host_silent must be keep or stop",
+                             "--target deployed: the board keeps regulating, or stops with every output at 0, "
+                             "when the host is silent for host_timeout seconds", "write on_host_silent: stop"))
     if cfg.port is None:
         problems.append((pos, f"device '{name}' has no port", "a hardware run opens the device's port",
                          f"add 'port: /dev/ttyUSB0' to the device, or run with --device {name}=URL"))
