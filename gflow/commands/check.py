@@ -23,6 +23,10 @@ def register(sub) -> None:
     p.add_argument("--code", action="store_true",
                    help="also print the generated code of a single run (which blocks are fused as float "
                         "kernels, which are called)")
+    p.add_argument("--backend", choices=("python", "c"), default="python",
+                   help="with --code, which code: python (the single run's functions, the default) or c "
+                        "(the C of its rhs, signals and mode check; where the diagram has none, which blocks "
+                        "have no C form and why)")
     p.set_defaults(func=run)
 
 
@@ -57,7 +61,21 @@ def run(args) -> int:
         if args.code:
             from ..compile import compile_plan
             system = compile_plan(plan)
+            if args.backend == "c":
+                print_c(system)
+                continue
             for name, src in system.source.items():
                 print(f"# --- {name} ---\n{src}")
     return status
 
+
+
+def print_c(system) -> None:
+    """The emitted C of a single run (gflow.native.emit), or the refusal naming the blocks without a C form."""
+    from ..native.emit import native_source
+    ns = native_source(system)
+    if not ns:
+        print("/* no C form (a run of this diagram takes the Python path):\n"
+              + "".join(f"   block '{n}' ({t}): {why}\n" for n, t, why in ns.blocks) + "*/")
+        return
+    print(f"/* n_x {ns.n_x}, n_h {ns.n_h}, n_m {ns.n_m}, logged: {', '.join(ns.log_names)} */\n{ns.c_source}")
