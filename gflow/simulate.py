@@ -7,6 +7,10 @@ log (variable-step solvers through the method's dense output) -> the events at i
 Discrete outputs are held between hits. A NaN/Inf or a block that raises ends the run with
 an error naming the block and the time; Ctrl-C ends it early; either way the Result keeps
 what was logged.
+
+The C backend (gflow.native, backend "auto" or "c") takes the whole steps between two events
+into C, operation for operation as here (the same steps, the same values); the events, a mode
+switch located inside a step and the diagnosis of a NaN stay in this loop.
 """
 
 from __future__ import annotations
@@ -53,7 +57,7 @@ class Simulation:
     """
 
     def __init__(self, system: CompiledSystem, settings: SimSettings, *, batch: int | None = None,
-                 progress=None):
+                 progress=None, backend: str | None = None):
         self.system = system
         self.progress = progress  # progress(t, stats) every PROGRESS_STEPS accepted steps, or None
         self.settings = settings.resolved()
@@ -67,6 +71,7 @@ class Simulation:
         self.t = self.settings.start
         self.x = None
         self._setup(batch)
+        self._native = self._backend(backend, batch)
         self._loop = self._run()
         next(self._loop)  # wait for the first command
 
@@ -93,6 +98,13 @@ class Simulation:
     def result(self, *, interrupted: bool = False, error: GflowError | None = None) -> Result:
         """What the run logged, with its stats and settings (and how it ended, when not at the stop time)."""
         self.stats.name_switching(self._switching)
+        n = min(len(self.times), len(self.rows))
+        if hasattr(self.rows, "array"):  # the C loop's log (gflow.native.column): scalar signals, as arrays
+            names = self.system.log_names
+            table = self.rows.array(n, len(names))
+            data = {name: table[:, k].copy() for k, name in enumerate(names)}
+            return Result(self.times.array(n), data, stats=self.stats, settings=self.settings,
+                          interrupted=interrupted, error=error, name=self.system.plan.checked.diagram.name)
         return Result.from_rows(self.system.log_names, self.times, self.rows, stats=self.stats,
                                 settings=self.settings, interrupted=interrupted, error=error,
                                 name=self.system.plan.checked.diagram.name)
@@ -103,6 +115,7 @@ class Simulation:
         tab = self._tab = s.tableau.with_tolerances(s.rtol, s.atol)
         t0, tf, tol = s.start, s.stop, self.tol
         self.x = system.reset(batch)
+        self.stats.watch_loops(system.namespace.get("LOOPS"))  # algebraic loops: counts from zero, no warm start
         # a batch: the variants still running; one that goes NaN/Inf is marked failed and left out
         self._alive = None if batch is None else np.ones(batch, dtype=bool)
         self._rhs = system.rhs
@@ -119,6 +132,15 @@ class Simulation:
         self._started = False
         self._k1 = None
         self.stats.watch_steps(tf - t0, tab.adaptive)
+
+    def _backend(self, backend: str | None, batch: int | None):
+        """The C loop (gflow.native) where the run can take it and backend allows (auto, c), else None
+        (Python); the summary says which ran, and why not C."""
+        from .native.segment import choose
+        choice = choose(self.system, self.settings, backend, batch)
+        self.stats.backend = "c" if choice.native else "python"
+        self.stats.warnings.append(choice.line)
+        return choice.make(self) if choice.native else None
 
     def _step_function(self, tab, batch: int | None):
         """step(t, x, h, k1, t_cap) -> (x_new, stages, error norm or None): a single run of a fused
@@ -139,7 +161,7 @@ class Simulation:
         stats, clock, control, log = self.stats, self._clock, self._control, self._log
         tol, evals, step, dense, progress = self.tol, self._evals, self._step, self._dense, self.progress
         locate = self._modes.switch_in if self._modes.check is not None else None
-        switching = self._switching
+        switching, native = self._switching, self._native
         t, x = self.t, self.x
         K, k1, t_cap = None, None, math.inf
         command = yield
@@ -153,18 +175,28 @@ class Simulation:
                         pending = False
                     if not t < t_end - tol:
                         break
-                    t_event = clock.next_event(t_end)               # the next event
-                    h_try, clamped = control.propose(t, t_event)    # the step size
-                    t_new = t_event if clamped else t + h_try
-                    t_cap = clock.cap(t_new) if clamped else math.inf
-                    x_new, K, err = step(t, x, h_try, k1, t_cap)    # the step
-                    stats.record_evaluations(evals)
-                    verdict = control.judge(err, h_try, clamped)    # accept or reject
-                    if verdict == REJECT:
-                        stats.record_rejection(t)
-                        continue
-                    if verdict == FORCED:
-                        stats.record_forced(t_new)
+                    if native is not None and native.current:  # whole steps in C, up to the next event
+                        kind, t, x, k1, K, t_cap, trial = native.run(t, x, k1, t_end)
+                        if kind == "events" or kind == "start":
+                            pending = kind == "events" and t < t_end - tol
+                            continue
+                        h_try, t_new, x_new, K, t_cap = trial  # accepted in C: the rest is the loop's below
+                        if kind == "stuck":
+                            stats.switching = switching()
+                            raise stats.stuck(t_new, t_new - t)
+                    else:
+                        t_event = clock.next_event(t_end)               # the next event
+                        h_try, clamped = control.propose(t, t_event)    # the step size
+                        t_new = t_event if clamped else t + h_try
+                        t_cap = clock.cap(t_new) if clamped else math.inf
+                        x_new, K, err = step(t, x, h_try, k1, t_cap)    # the step
+                        stats.record_evaluations(evals)
+                        verdict = control.judge(err, h_try, clamped)    # accept or reject
+                        if verdict == REJECT:
+                            stats.record_rejection(t)
+                            continue
+                        if verdict == FORCED:
+                            stats.record_forced(t_new)
                     # one add.reduce is cheap; NaN/Inf anywhere makes the sum non-finite (an overflow of
                     # the sum alone only sends us to the exact element-wise check)
                     if not math.isfinite(float(np.add.reduce(x_new, axis=None))):
@@ -266,13 +298,15 @@ class Simulation:
 
 
 def simulate(system: CompiledSystem, settings: SimSettings, *, batch: int | None = None,
-             progress=None) -> Result:
+             progress=None, backend: str | None = None) -> Result:
     """Run the compiled system from start to stop; a Ctrl-C ends it early with what was logged.
 
     progress(t, stats), if given, hears where the run is every PROGRESS_STEPS accepted steps.
+    backend: "auto" (C where the run can take it), "c" (UsageError where it cannot) or "python";
+    None: $GFLOW_BACKEND, else auto (gflow.native.segment).
     """
     wall0 = time.perf_counter()
-    sim = Simulation(system, settings, batch=batch, progress=progress)
+    sim = Simulation(system, settings, batch=batch, progress=progress, backend=backend)
     interrupted = False
     error: GflowError | None = None
     try:

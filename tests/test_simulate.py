@@ -333,7 +333,7 @@ def test_the_reference_check_would_see_an_aliased_first_stage(tmp_path, monkeypa
     monkeypatch.setattr(sim, "stepper", aliasing_stepper)
     from gflow.compile import CompiledSystem
     monkeypatch.setattr(CompiledSystem, "float_step", lambda self, tab, rtol, atol: None)  # the arrays' step
-    r = model(tmp_path, SATURATED_LOOP).run()
+    r = model(tmp_path, SATURATED_LOOP).run(backend="python")
     assert np.max(np.abs(r["plant.y"] - saturated_loop_reference(r.t))) > 2e-6
 
 
@@ -375,7 +375,7 @@ def test_statistics_count_what_happened(tmp_path, solver):
         return floats(t, *q)
     m.system.rhs = counting
     m.system._namespace["rhs_floats"] = counting_floats
-    r = m.run()
+    r = m.run(backend="python")  # the Python functions counted (the C loop's counts: test_native_loop)
     st = r.stats
     assert st.solver == solver and st.nfev == calls[0] > 0
     assert st.wall_s > 0 and st.min_step_used <= st.max_step_used
