@@ -161,6 +161,7 @@ class GroupReport:
     size: int
     batched: bool
     why: str = ""
+    backend: str = ""  # the loop its runs took: "c" or "python" (gflow.native.segment), "" when none ran
 
 
 def _with_infos(checked: CheckedDiagram, infos: dict[int, BlockInfo]) -> CheckedDiagram:
@@ -170,7 +171,8 @@ def _with_infos(checked: CheckedDiagram, infos: dict[int, BlockInfo]) -> Checked
     return replace(checked, atoms=atoms)
 
 
-def run_alone(checked: CheckedDiagram, pv: Prepared, settings: SimSettings, progress=None) -> Outcome:
+def run_alone(checked: CheckedDiagram, pv: Prepared, settings: SimSettings, progress=None,
+              backend: str | None = None) -> Outcome:
     """One variant compiled and run by itself: the reference a batch must agree with."""
     if pv.error:
         return Outcome(pv.index, error=pv.error)
@@ -179,7 +181,7 @@ def run_alone(checked: CheckedDiagram, pv: Prepared, settings: SimSettings, prog
     except GflowError as e:
         return Outcome(pv.index, error=str(e))
     _watch(system, settings, progress)
-    res = simulate(system, settings)
+    res = simulate(system, settings, backend=backend)
     if res.interrupted:
         raise KeyboardInterrupt
     return Outcome(pv.index, res, str(res.error) if res.error is not None else "")
@@ -323,10 +325,12 @@ def variant_result(res: Result, k: int, ndims: list[int]) -> Result:
 
 
 def run_group(checked: CheckedDiagram, group: list[Prepared], settings: SimSettings, *,
-              batch: bool = True, progress=None, emit=None) -> tuple[list[Outcome], GroupReport]:
+              batch: bool = True, progress=None, emit=None,
+              backend: str | None = None) -> tuple[list[Outcome], GroupReport]:
     """Run variants of one structure: as one batch when it agrees with its variants alone, else one by one.
 
-    emit(outcome), if given, hears each outcome as soon as it is final.
+    emit(outcome), if given, hears each outcome as soon as it is final; backend: the loop's, as
+    gflow.simulate.simulate's (None: $GFLOW_BACKEND, else auto: C where the batch has a C form).
     """
     emit = emit or (lambda o: None)
     why = "" if batch else "batching off"
@@ -338,7 +342,7 @@ def run_group(checked: CheckedDiagram, group: list[Prepared], settings: SimSetti
             why = f"it cannot be planned: {e}"
         if not why:
             _watch(system, settings, progress)
-            res = simulate(system, settings, batch=len(group))
+            res = simulate(system, settings, batch=len(group), backend=backend)
             if res.interrupted:
                 raise KeyboardInterrupt
             if res.error is None:
@@ -348,9 +352,9 @@ def run_group(checked: CheckedDiagram, group: list[Prepared], settings: SimSetti
                 for o in outcomes:
                     emit(o)
                 for k in sorted(failed):
-                    outcomes.append(run_alone(checked, group[k], settings))
+                    outcomes.append(run_alone(checked, group[k], settings, backend=backend))
                     emit(outcomes[-1])
-                return outcomes, GroupReport(len(group), True)
+                return outcomes, GroupReport(len(group), True, backend=res.stats.backend)
             why = f"the batch stopped: {res.error}"
     elif len(group) == 1:
         why = why or "a structure of its own"
@@ -358,14 +362,15 @@ def run_group(checked: CheckedDiagram, group: list[Prepared], settings: SimSetti
     outcomes = []
     for k, pv in enumerate(group):
         outcomes.append(run_alone(checked, pv, settings, None if progress is None else
-                                  (lambda f, k=k: progress((k + f) / n))))
+                                  (lambda f, k=k: progress((k + f) / n)), backend=backend))
         emit(outcomes[-1])
-    return outcomes, GroupReport(n, False, why)
+    ran = next((o.result.stats.backend for o in outcomes if o.result is not None and o.result.stats), "")
+    return outcomes, GroupReport(n, False, why, backend=ran)
 
 
 def run_variants(checked: CheckedDiagram, targets: list[Target], variants: list[tuple[int, dict]],
                  settings: SimSettings, *, batch: bool = True, progress=None,
-                 emit=None) -> tuple[list[Outcome], list[GroupReport]]:
+                 emit=None, backend: str | None = None) -> tuple[list[Outcome], list[GroupReport]]:
     """Prepare, group and run variants (index, {key: value}); outcomes in the order given.
 
     progress(f), if given, hears the fraction f of these variants done (by simulated time);
@@ -388,7 +393,7 @@ def run_variants(checked: CheckedDiagram, targets: list[Target], variants: list[
     for group in groups.values():
         sub = None if progress is None else \
             (lambda f, d=done, n=len(group): progress((d + f * n) / len(variants)))
-        outs, rep = run_group(checked, group, settings, batch=batch, progress=sub, emit=emit)
+        outs, rep = run_group(checked, group, settings, batch=batch, progress=sub, emit=emit, backend=backend)
         done += len(group)
         reports.append(rep)
         for o in outs:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from ..settings import DISCRETIZE
 from .common import (add_force_option, add_set_option, add_setting_options, add_target_options, parse_devices,
                      parse_sets, settings_from)
 
@@ -15,7 +16,15 @@ def register(sub) -> None:
     p.add_argument("diagram", help="the diagram file (YAML)")
     add_setting_options(p)
     add_set_option(p)
-    add_target_options(p)
+    add_target_options(p, ("simulation", "hardware", "deployed"),
+                       "simulation (default); hardware: blocks with a 'hardware:' entry use it, the loop runs on "
+                       "this computer; deployed: that variant compiled into the Nano's firmware and run there "
+                       "(--device NAME=sim for the simulated chip; docs/deploy.md)")
+    p.add_argument("--set-at", dest="set_at", action="append", default=[], metavar="T:BLOCK.PARAM=VALUE",
+                   help="--target deployed: change a tunable parameter on the running board at t = T s")
+    p.add_argument("--discretize", choices=DISCRETIZE, default=None,
+                   help="--target deployed: how continuous blocks on the chip are made discrete (default: the "
+                        "diagram's simulation: discretize:, tustin when it has none)")
     add_force_option(p)
     p.add_argument("--out", "-o", metavar="FILE", help="write the log: FILE.csv or FILE.npz")
     p.add_argument("--plot", metavar="FILE", help="plot the logged signals to FILE.png or FILE.svg")
@@ -30,6 +39,10 @@ def register(sub) -> None:
                    help="real time: when a tick cannot start on time, skip to the next one (default) or stop")
     p.add_argument("--baud", type=int, metavar="N",
                    help="--target hardware: the baud of the LINX devices, instead of their entries' (e.g. 115200)")
+    p.add_argument("--backend", choices=("auto", "c", "python"), default=None,
+                   help="auto (default; $GFLOW_BACKEND overrides): the loop in C where the diagram has a C form, "
+                        "a C compiler exists and the solver is explicit, else in Python, the summary says why; "
+                        "c: C or refuse (exit 2); python: the Python loop")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
     p.set_defaults(func=run)
 
@@ -44,16 +57,23 @@ def run(args) -> int:
         check_output(args.plot, FIGURE_FORMATS, "--plot", command="run")
     if getattr(args, "baud", None) is not None and args.target != "hardware":
         from ..errors import UsageError
-        raise UsageError(f"gflow run: --baud {args.baud}: a simulation has no link\n"
-                         "  fix: add --target hardware, or leave --baud out")
+        raise UsageError(f"gflow run: --baud {args.baud}: "
+                         + ("the deployed image's link runs at 500000 baud" if args.target == "deployed"
+                            else "a simulation has no link") + "\n  fix: add --target hardware, or leave --baud out")
     sets = parse_sets(args.sets)
     devices = parse_devices(args.devices)
+    if args.target == "deployed":
+        return _run_deployed(args, sets, devices)
+    if args.set_at or args.discretize:
+        from ..errors import UsageError
+        raise UsageError("gflow run: --set-at and --discretize are for --target deployed\n"
+                         "  fix: add --target deployed, or use --set")
     if args.target == "hardware" or args.realtime:
         return _run_realtime(args, sets, devices)
     model = _load(args, sets)
     _check_logged(args, model.checked.log)  # before running, as --out
     status = None if args.quiet or not sys.stderr.isatty() else _Status(model.settings, sys.stderr)
-    result = model.run(progress=status, force=args.force)
+    result = model.run(progress=status, force=args.force, backend=args.backend)
     if status is not None:
         status.clear()
     return report(args, result)
@@ -118,6 +138,8 @@ def _run_realtime(args, sets: dict, devices: dict) -> int:
     if sink.items and not args.quiet:
         print(format_diagnostics(sink.items), file=sys.stderr)
     _check_logged(args, checked.log)
+    if args.backend is not None:
+        system.backend = args.backend  # the runner's Simulation takes it (gflow.native.segment.choose)
     T = tick_period(checked, plan, checked.settings)
     if args.target == "hardware" and not binding.devices and not args.quiet:
         print(f"{args.diagram}: no hardware block: the run is paced by the wall clock but talks to no board",
@@ -132,6 +154,15 @@ def _run_realtime(args, sets: dict, devices: dict) -> int:
         raise UsageError(f"gflow run: {e}") from None
     rt = runner.run()
     return report(args, rt.result, rt, streamed)
+
+
+def _run_deployed(args, sets: dict, devices: dict) -> int:
+    """`gflow run --target deployed` (gflow.deploy.run): emit, build, load, start, stream, stop."""
+    from ..deploy.run import parse_set_at, run as run_deployed
+
+    rt = run_deployed(args.diagram, devices=devices, settings=settings_from(args), sets=sets,
+                      set_at=parse_set_at(args.set_at), method=args.discretize, quiet=args.quiet)
+    return report(args, rt.result, rt)
 
 
 def report(args, result, rt=None, streamed: str | None = None) -> int:
