@@ -72,6 +72,6 @@ def linearize(model, input: str, output: str, *, loop_at: str | None = None, at:
         opened = interconnect(plan, models, [(w, w_is_source)], [b], break_at=b,
                               names=([in_name, f"{b_name} (injected)"], [b_name]))
         loop = LinearModel(opened.A, opened.B[:, 1:], -opened.C, -opened.D[:, 1:], opened.dt,
-                           [f"{b_name} (injected)"], [f"-{b_name}"], opened.notes)
+                           [f"{b_name} (injected)"], [f"-{b_name}"], opened.notes, opened.states)
     return Linearization(closed, loop, models, op, in_name, out_name, signal_name(plan, b) if b else None,
                          closed.dt)

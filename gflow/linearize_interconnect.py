@@ -59,6 +59,11 @@ def _sample_time(plan, models: list[BlockModel]) -> float | None:
     return rates[0][0] if rates else None
 
 
+def state_order(models: list[BlockModel]) -> list[BlockModel]:
+    """The blocks in the order their states take in the model: the continuous ones first, then the sampled."""
+    return [m for m in models if m.kind == "continuous"] + [m for m in models if m.kind == "discrete"]
+
+
 def _stack(plan, models: list[BlockModel], inputs: list[tuple[tuple[int, int], bool]],
            break_at: tuple[int, int] | None) -> _Stacked:
     """The block models stacked by the plan's signals, the inputs injected and the loop broken at break_at."""
@@ -67,9 +72,8 @@ def _stack(plan, models: list[BlockModel], inputs: list[tuple[tuple[int, int], b
     atoms = plan.checked.atoms
     # state layout: continuous blocks first, then discrete
     cont = [m for m in models if m.kind == "continuous"]
-    disc = [m for m in models if m.kind == "discrete"]
     xoff, n_tot = {}, 0
-    for m in cont + disc:
+    for m in state_order(models):
         xoff[m.index] = n_tot
         n_tot += m.n
     uoff, M_tot = {}, 0
@@ -159,4 +163,5 @@ def interconnect(plan, models: list[BlockModel], inputs: list[tuple[tuple[int, i
     out_rows = [plan.signal_index[o] for o in outputs]
     n_e = st.E.shape[1]
     in_names, out_names = names or ([f"w{k}" for k in range(n_e)], [f"y{k}" for k in range(len(outputs))])
-    return LinearModel(Acl, Bcl, Gx[out_rows], Ge[out_rows], dt, list(in_names), list(out_names), notes)
+    states = [f"{m.name}.x[{k}]" for m in state_order(models) for k in range(m.n)]
+    return LinearModel(Acl, Bcl, Gx[out_rows], Ge[out_rows], dt, list(in_names), list(out_names), notes, states)

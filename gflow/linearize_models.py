@@ -63,6 +63,7 @@ class LinearModel:
     inputs: list[str]
     outputs: list[str]
     notes: list[str] = field(default_factory=list)
+    states: list[str] = field(default_factory=list)  # one per state, in the order of A: 'pid.x[0]'
 
     def ss(self):
         import control

@@ -55,6 +55,36 @@ class Result:
     def names(self) -> list[str]:
         return list(self.data)
 
+    # --- in a notebook (gflow.notebook): the summary and the plot of the logged signals
+    def __repr__(self) -> str:
+        from .notebook import result_text
+        return result_text(self)
+
+    def _repr_html_(self) -> str:
+        from .notebook import result_html
+        return result_html(self)
+
+    def _repr_png_(self) -> bytes | None:
+        from .notebook import result_png
+        return result_png(self)
+
+    def to_pandas(self):
+        """A pandas DataFrame indexed by time ('t', in s), one column per logged signal (a vector signal
+        as name[0], name[1], ..., as in the CSV), the extra columns after them; the units in
+        `df.attrs["units"]` (column -> unit). Needs pandas: the `notebook` extra."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError("Result.to_pandas() needs pandas, which gflow does not install by itself: "
+                              "pip install 'gflow[notebook]' (or pip install pandas)") from None
+        heads, cols = self.columns()
+        n = len(self.t)
+        df = pd.DataFrame({h: np.asarray(c, dtype=float)[:n] for h, c in zip(heads[1:], cols[1:])},
+                          index=pd.Index(np.asarray(self.t, dtype=float), name="t"))
+        df.attrs["units"] = {h: u for h in heads[1:] if (u := _unit_of(h, self.units))}
+        df.attrs["name"] = self.name
+        return df
+
     @property
     def ok(self) -> bool:
         return self.error is None and not self.interrupted
@@ -121,9 +151,14 @@ UNITS_KEY = "__units__"
 _UNIT_RE = re.compile(r"(.*\S) \[([^\[\]]*)\]")
 
 
-def _with_unit(head: str, units: dict) -> str:
+def _unit_of(head: str, units: dict) -> str:
+    """The unit of a flat column: a vector signal's name[k] has its signal's unit."""
     m = _COLUMN_RE.fullmatch(head)
-    unit = units.get(m.group(1) if m else head) or units.get(head)
+    return units.get(m.group(1) if m else head) or units.get(head) or ""
+
+
+def _with_unit(head: str, units: dict) -> str:
+    unit = _unit_of(head, units)
     return f"{head} [{unit}]" if unit else head
 
 

@@ -47,6 +47,11 @@ class SweepResult:
         ok = [r for r in self.ok if isinstance(r[c], (int, float)) and not math.isnan(r[c])]
         return sorted(ok, key=lambda r: r[c])[:n]
 
+    def _repr_html_(self) -> str:
+        """A notebook shows the sweep as its summary and its table (gflow.notebook)."""
+        from ..notebook import sweep_html
+        return sweep_html(self)
+
     def summary(self, best: str | None = None, n: int = 5) -> str:
         done = len(self.rows)
         nf = len(self.failed)
