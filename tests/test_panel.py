@@ -24,6 +24,7 @@ DIAGRAMS = os.path.join(HERE, "..", "diagrams")
 MAGLEV_PID = os.path.join(DIAGRAMS, "maglev_pid.yaml")
 MAGLEV_RIG = os.path.join(DIAGRAMS, "maglev_pid_rig.yaml")
 MAGLEV_DELAY = os.path.join(DIAGRAMS, "maglev_pid_delay.yaml")   # no panel: section
+MAGLEV_DEPLOYED = os.path.join(DIAGRAMS, "maglev_pid_deployed.yaml")   # --target deployed
 
 # x' = k x with the gain k a knob: x(t) = exp(k t), and exp(k1 t1 + k2 (t - t1)) once k moves at t1
 DECAY = """\
@@ -315,10 +316,90 @@ def test_a_knob_refused_while_idle_keeps_its_value():
 
 # --- the command and the server ------------------------------------------------------------------
 
-def test_target_deployed_is_refused_clearly(capsys):
-    assert cli.main(["panel", MAGLEV_PID, "--target", "deployed", "--no-browser"]) == 2
+def deployed_copy(tmp_path, edit=lambda text: text, extra: str = "") -> str:
+    """diagrams/maglev_pid_deployed.yaml and its two parts in tmp_path, each edited; extra appended to it."""
+    (tmp_path / "parts").mkdir(exist_ok=True)
+    for name in ("beam_rig_nano_1khz.yaml", "beam_rig_sim_1khz.yaml"):
+        with open(os.path.join(DIAGRAMS, "parts", name)) as f:
+            (tmp_path / "parts" / name).write_text(edit(f.read()))
+    with open(MAGLEV_DEPLOYED) as f:
+        return write(tmp_path, edit(f.read()) + extra, "deployed.yaml")
+
+
+def wait_while(predicate, timeout_s: float = 60.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while predicate() and time.monotonic() < deadline:
+        time.sleep(0.02)
+
+
+def test_target_deployed_refuses_a_diagram_with_no_hardware_or_a_tick_too_fast_before_serving(tmp_path, capsys):
+    path = write(tmp_path, DECAY.format(panel=""))
+    assert cli.main(["panel", path, "--target", "deployed", "--device", "nano=sim", "--no-browser"]) == 2
     err = capsys.readouterr().err
-    assert "--target deployed is not available yet" in err and "fix: use --target hardware" in err
+    assert f"{path}:1:1: error[E462]" in err and "no hardware part to deploy" in err and "Traceback" not in err
+    # the deployed diagram with its Nano part ticking at 10 kHz: the tick does not fit (emitted, nothing built)
+    fast = deployed_copy(tmp_path, lambda text: text.replace("sample_time: 0.001", "sample_time: 0.0001"))
+    assert cli.main(["panel", fast, "--target", "deployed", "--device", "nano=sim", "--no-browser"]) == 2
+    err = capsys.readouterr().err
+    assert "beam_rig_nano_1khz.yaml:" in err and "E461" in err and "does not fit its period" in err
+    assert cli.main(["panel", path, "--discretize", "zoh", "--no-browser"]) == 2
+    assert "--discretize is for --target deployed" in capsys.readouterr().err
+
+
+@pytest.mark.avr
+def test_a_deployed_session_tunes_the_running_board_and_stop_leaves_every_pwm_pin_at_0(tmp_path):
+    """On the simulated chip in real time for about a second: ref.final written into the running image's
+    slots moves the logged reference at the tick the change is logged at; stop: every pin 0."""
+    import sys
+    sys.path.insert(0, os.path.join(HERE, "deploy", "fixtures"))
+    import deployed_sim as ds
+    from gflow.panel.deployed import DeployedSession
+    ds.require_avr()
+    pwm = tmp_path / "pwm.csv"
+    s = DeployedSession(MAGLEV_DEPLOYED, devices={"nano": f"sim?pwm={pwm}"})
+    assert s.target == "deployed" and {"ref.final", "pid.kp"} <= set(s.knobs) and s.period_s == 0.001
+    assert s.set_knob("pid.lower", 20.0) and s.values["pid.lower"] == -12.0   # the block refuses it
+    assert s.start() is None
+    wait_while(lambda: s.sim_time() < 0.4 and s.state in ("starting", "running"))
+    assert s.state == "running", s.message
+    assert s.set_knob("ref.final", 0.3) is None
+    wait_while(lambda: s.sim_time() < 0.9 and s.state == "running")
+    st = s.status()["board"]
+    s.stop()
+    assert s.state == "stopped" and "every output set to 0 (the simulated pins read 0)" in s.message, s.message
+    assert set(ds.last_duties(pwm).values()) == {0}
+    assert st["ticks"] > 0 and st["overruns"] == 0
+    r = s.log_result()
+    k = np.round(r.t * 1000).astype(int)
+    assert k[0] == 0 and np.all(np.diff(k) >= 1) and len(k) >= 0.95 * (k[-1] + 1)
+    (t_set, key, value), = s.changes[len(s.knobs):]
+    assert (key, value) == ("ref.final", 0.3)
+    ref, col, t = r["ref.y"], r.extra["ref.final"], r.t
+    # the step to 0.5 at 0.1 s, then 0.3 (float32 on the chip) from the logged change (the board applies it
+    # between two ticks, the first or the second logged after its answer)
+    np.testing.assert_array_equal(ref[(t >= 0.1) & (t < t_set - 1e-9)], 0.5)
+    np.testing.assert_allclose(ref[t >= t_set + 0.0015], 0.3, rtol=1e-7)
+    np.testing.assert_array_equal(col, np.where(t >= t_set - 1e-12, 0.3, 0.5))
+    assert np.ptp(r["beam/pwm.y"]) > 0            # the board drove the coil
+
+
+@pytest.mark.avr
+def test_a_deployed_panel_repeat_restarts_the_boards_loop_from_tick_0(tmp_path):
+    import sys
+    sys.path.insert(0, os.path.join(HERE, "deploy", "fixtures"))
+    import deployed_sim as ds
+    from gflow.panel.deployed import DeployedSession
+    ds.require_avr()
+    pwm = tmp_path / "pwm.csv"
+    s = DeployedSession(deployed_copy(tmp_path, extra="panel:\n  repeat: 0.3\n"),
+                        devices={"nano": f"sim?speed=0&pwm={pwm}"})
+    assert s.start() is None
+    wait_while(lambda: s.repeats < 2 and s.state in ("starting", "running"))
+    s.stop()
+    assert s.repeats >= 2 and s.state == "stopped" and set(ds.last_duties(pwm).values()) == {0}, s.message
+    r = s.last_repeat.result                      # a whole response: the step again at 0.1 s from tick 0
+    assert r.t[0] == 0.0 and r.t[-1] == 0.3
+    np.testing.assert_array_equal(r["ref.y"], np.where(r.t >= 0.1 - 1e-9, 0.5, 0.0))
 
 
 def test_the_server_serves_the_page_from_itself_and_the_downloads():

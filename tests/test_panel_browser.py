@@ -2,7 +2,7 @@
 
 Skipped, saying why, without Chromium and its driver (sh .ci/install-browser.sh), selenium or
 bokeh. With GFLOW_PANEL_SCREENSHOTS=DIR the page is also saved as DIR/panel_simulation.png
-and DIR/panel_hardware.png (docs/panel.md's pictures are made so).
+DIR/panel_hardware.png and DIR/panel_deployed.png (docs/panel.md's pictures are made so).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from gflow.panel import browser
 HERE = os.path.dirname(__file__)
 DIAGRAMS = os.path.join(HERE, "..", "diagrams")
 MAGLEV_PID = os.path.join(DIAGRAMS, "maglev_pid.yaml")
+MAGLEV_DEPLOYED = os.path.join(DIAGRAMS, "maglev_pid_deployed.yaml")
 WAIT_S = 45.0
 TICK_S = 0.005   # the maglev loop ticks at 200 Hz here (1 kHz by default) to keep the tests' time short
 
@@ -211,3 +212,38 @@ def test_sigterm_to_gflow_panel_stops_a_running_rig_with_the_pins_at_0(chromium)
         assert proc.returncode == 0, err
         assert "every output set to 0" in out, out + err
         assert all(v == 0 for v in board.last_pwm.values()), board.last_pwm
+
+
+@pytest.mark.avr
+def test_the_deployed_panel_streams_the_board_takes_a_slider_and_stop_leaves_every_pwm_pin_at_0(chromium, tmp_path):
+    import sys
+    sys.path.insert(0, os.path.join(HERE, "deploy", "fixtures"))
+    import deployed_sim as ds
+    from gflow.panel.deployed import DeployedSession
+    ds.require_avr()
+    pwm = tmp_path / "pwm.csv"
+    s = DeployedSession(MAGLEV_DEPLOYED, devices={"nano": f"sim?pwm={pwm}"})   # the simulated chip, real time
+    server = open_panel(chromium, s)
+    try:
+        assert chromium.console_errors() == []
+        chromium.click("start")
+        wait_for(lambda: len(scope_t(chromium)) > 100, "the board's rows on the scope")
+        t = np.asarray(scope_t(chromium))
+        assert np.all(np.diff(t) > 0) and np.allclose(np.diff(t) * 1000, np.round(np.diff(t) * 1000))  # its ticks
+        wait_for(lambda: "overruns, longest tick" in (chromium.model("status", "text") or ""), "the board's status")
+        chromium.set_model("slider:ref.final", "value", 0.3)
+        wait_for(lambda: any(c[1] == "ref.final" and c[2] == 0.3 for c in s.changes), "the slots written")
+        t_set = s.changes[-1][0]
+        wait_for(lambda: s.sim_time() > t_set + 0.5, "the beam to answer")
+        screenshot(chromium, "panel_deployed.png", tmp_path)
+        chromium.click("stop")
+        wait_for(lambda: s.state == "stopped", "the board to stop")
+        assert "every output set to 0 (the simulated pins read 0)" in s.message, s.message
+        assert set(ds.last_duties(pwm).values()) == {0}
+        r = s.log_result()
+        after = r["ref.y"][r.t >= t_set + 0.0015]
+        assert after.size and np.all(after == np.float32(0.3)), (t_set, s.changes, np.unique(after))  # the chip moved
+        wait_for(lambda: "stopped" in (chromium.model("status", "text") or ""), "the page to say stopped")
+        assert chromium.console_errors() == []
+    finally:
+        server.stop()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+from ..settings import DISCRETIZE
 from .common import add_set_option, add_setting_options, parse_devices, parse_sets, settings_from
 
 TARGETS = ("simulation", "hardware", "deployed")
@@ -17,16 +18,22 @@ def register(sub) -> None:
                     "section's, or every tunable parameter of the controller blocks), start, stop and reset, "
                     "the run's status and downloads of its CSV and of the diagram with the knobs' values. The "
                     "loop runs in real time (the runner of `gflow run --target hardware`); a knob's new value "
-                    "is applied at the next tick. Under --target hardware, stop and every other way out set "
-                    "the outputs to 0. Ctrl-C ends the server.",
+                    "is applied at the next tick. Under --target deployed the loop runs on the board itself (its "
+                    "firmware, built from the diagram) and a knob writes its parameter slots. Under --target "
+                    "hardware or deployed, stop and every other way out set the outputs to 0. Ctrl-C ends the server.",
         epilog="example: gflow panel diagrams/maglev_pid.yaml   "
                "(or --target hardware --device nano=socket://127.0.0.1:5555 against `gflow device serve`)")
     p.add_argument("diagram", help="the diagram file (YAML)")
     p.add_argument("--target", choices=TARGETS, default="simulation",
                    help="simulation (default): the model, paced by the wall clock; hardware: the board, blocks "
-                        "with a 'hardware:' entry use it; deployed: not available yet (refused)")
+                        "with a 'hardware:' entry use it, the loop runs here; deployed: that variant compiled into "
+                        "the Nano's firmware and run there, this page its front panel (--device nano=sim for the "
+                        "simulated chip; docs/panel.md)")
     p.add_argument("--device", dest="devices", action="append", default=[], metavar="NAME=URL",
                    help="override a device's port: a path or a pyserial URL such as socket://127.0.0.1:5555")
+    p.add_argument("--discretize", choices=DISCRETIZE, default=None,
+                   help="--target deployed: how continuous blocks on the chip are made discrete (default: the "
+                        "diagram's simulation: discretize:, tustin when it has none)")
     p.add_argument("--host", default="127.0.0.1",
                    help="the address to serve on (default 127.0.0.1: this computer only)")
     p.add_argument("--port", type=int, default=5006, help="the port to serve on (default 5006; 0: any free port)")
@@ -42,10 +49,9 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..errors import UsageError
-    if args.target == "deployed":
-        raise UsageError("gflow panel: --target deployed is not available yet: the panel runs the loop on this "
-                         "computer and talks to the board each tick\n  fix: use --target hardware (the same "
-                         "controller, run here against the board) or --target simulation")
+    if args.discretize and args.target != "deployed":
+        raise UsageError("gflow panel: --discretize is for --target deployed (the blocks compiled into the board)\n"
+                         "  fix: leave it out, or add --target deployed")
     try:
         import bokeh  # noqa: F401  (an optional dependency)
     except ImportError:
@@ -60,8 +66,13 @@ def run(args) -> int:
     from ..panel.server import PanelServer
     from ..panel.session import Session
 
-    session = Session(args.diagram, target=args.target, devices=parse_devices(args.devices),
-                      settings=settings_from(args), sets=parse_sets(args.sets), stop=args.stop, speed=speed)
+    if args.target == "deployed":   # the loop on the board; its refusals (E460-E465) before the server starts
+        from ..panel.deployed import DeployedSession
+        session = DeployedSession(args.diagram, devices=parse_devices(args.devices), settings=settings_from(args),
+                                  sets=parse_sets(args.sets), stop=args.stop, method=args.discretize)
+    else:
+        session = Session(args.diagram, target=args.target, devices=parse_devices(args.devices),
+                          settings=settings_from(args), sets=parse_sets(args.sets), stop=args.stop, speed=speed)
     if session.warnings:
         from ..errors import format_diagnostics
         print(format_diagnostics(session.warnings), file=sys.stderr)

@@ -257,6 +257,13 @@ def _status_html(st: dict) -> str:
         parts.append(f"{st['ran']} ticks run, {st['skipped']} skipped, {st['overruns']} overruns")
     if "late_p99" in st:
         parts.append(f"lateness p99 {st['late_p99'] * 1e3:.3f} ms")
+    b = st.get("board")   # --target deployed: the loop runs on the board (gflow/panel/deployed.py)
+    if b is not None and "ticks" in b:
+        parts.append(f"board: {b['ticks']:,} ticks, {b['overruns']} overruns, longest tick {b['longest']:,} of "
+                     f"{b['period_cycles']:,.0f} cycles")
+    if b is not None:
+        rate = f" ({b['rows_s']:.0f}/s)" if math.isfinite(b["rows_s"]) else ""
+        parts.append(f"{b['rows']:,} rows{rate}, {b['lost']} lost on the link, {b['dropped']} dropped on the board")
     for ln in st.get("links", ()):
         parts.append(f"{ln['name']}: {ln['frames']} frames, {ln['retries']} retries, {ln['timeouts']} timeouts, "
                      f"round trip {ln['rtt_ms']:.2f} ms")

@@ -263,8 +263,9 @@ class Session:
         with self._lock:
             if self._redraw_timer is not None:
                 self._redraw_timer.cancel()
+            # not a daemon: an interpreter that exits meanwhile waits for the drawing (matplotlib torn
+            # down under a drawing thread aborts the process)
             self._redraw_timer = threading.Timer(REDRAW_AFTER_S, self._redraw)
-            self._redraw_timer.daemon = True
             self._redraw_timer.start()
 
     def _redraw(self) -> None:
@@ -331,6 +332,12 @@ class Session:
         res.extra = {"t_actual": ta, "lateness": ta - res.t}
         units = {k: u for k, u in self.units.items() if k in res.data}
         units.update(t_actual="s", lateness="s")
+        self._knob_columns(res, units)
+        return res
+
+    def _knob_columns(self, res, units: dict) -> None:
+        """One column per knob in res.extra, the value in force at each row (from self.changes); res.units = units."""
+        n = len(res.t)
         for key in self.knobs:
             col = np.full(n, self.values[key] if not self.changes else math.nan)
             for t, k, v in self.changes:
@@ -340,7 +347,6 @@ class Session:
             if self.knobs[key].unit:
                 units[key] = self.knobs[key].unit
         res.units = units
-        return res
 
     def write_csv(self, path: str) -> str:
         return self.log_result().write(path)
