@@ -33,7 +33,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .errors import UsageError
-from .tuning_search import DEFAULT_EVALS, ROUNDS, search_gains  # noqa: F401 - ROUNDS: the CLI's help
+from .tuning_search import DEFAULT_EVALS, search_gains
 
 METHODS = ("itae", "ise", "iae")
 OVERSHOOT_WEIGHT = 20.0       # objective x (1 + this per % of overshoot above the bound): nearly a wall

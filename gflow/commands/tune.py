@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ..tuning import DEFAULT_EVALS, ROUNDS
+from ..tuning_search import DEFAULT_EVALS, ROUNDS
 from .common import add_set_option, parse_sets
 
 
