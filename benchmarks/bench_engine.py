@@ -26,93 +26,13 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import subprocess
 import sys
 import time
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-DIAGRAM = os.path.join(HERE, "..", "diagrams", "maglev_pid.yaml")
-STOP, H, DT_OUT = 2.0, 1e-4, 1e-3
-RTOL, ATOL = 1e-6, 1e-9
-KP, KI, KD, N = 6.55, 149.36, 0.022, 1.0e4
-NUM, DEN = 337.5, (1.0, 8.1, 5994.0)
-VMAX = 12.0
-
-
-def median_time(fn, repeat: int):
-    fn()  # warm
-    times, out = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
-
-
-# ---- the closed loop written by hand ------------------------------------------------------
-def f_hand(t, x):
-    """States: beam (x0, x1: controllable form), PID integral of e (x2), derivative filter (x3)."""
-    y = NUM * x[0]
-    e = 1.0 - y
-    u = KP * e + KI * x[2] + KD * N * (e - x[3])
-    u = min(max(u, -VMAX), VMAX)
-    return np.array([x[1], u - DEN[2] * x[0] - DEN[1] * x[1], e, N * (e - x[3])])
-
-
-def hand_rk4():
-    x = np.zeros(4)
-    n = int(round(STOP / H))
-    every = int(round(DT_OUT / H))
-    ys = [0.0]
-    t = 0.0
-    for k in range(n):
-        k1 = f_hand(t, x)
-        k2 = f_hand(t + H / 2, x + H / 2 * k1)
-        k3 = f_hand(t + H / 2, x + H / 2 * k2)
-        k4 = f_hand(t + H, x + H * k3)
-        x = x + H / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        t = (k + 1) * H
-        if (k + 1) % every == 0:
-            ys.append(NUM * x[0])
-    return ys[-1]
-
-
-def hand_rk4_floats():
-    """The same RK4 loop on Python floats, no arrays: the fastest pure-Python baseline."""
-    x0 = x1 = x2 = x3 = 0.0
-    n = int(round(STOP / H))
-    every = int(round(DT_OUT / H))
-    h2, h6 = H / 2, H / 6
-    a1, a2, kdn = DEN[1], DEN[2], KD * N
-
-    def f(x0, x1, x2, x3):
-        e = 1.0 - NUM * x0
-        u = KP * e + KI * x2 + kdn * (e - x3)
-        u = -VMAX if u < -VMAX else VMAX if u > VMAX else u
-        return x1, u - a2 * x0 - a1 * x1, e, N * (e - x3)
-
-    y = 0.0
-    for k in range(n):
-        p0, p1, p2, p3 = f(x0, x1, x2, x3)
-        q0, q1, q2, q3 = f(x0 + h2 * p0, x1 + h2 * p1, x2 + h2 * p2, x3 + h2 * p3)
-        r0, r1, r2, r3 = f(x0 + h2 * q0, x1 + h2 * q1, x2 + h2 * q2, x3 + h2 * q3)
-        s0, s1, s2, s3 = f(x0 + H * r0, x1 + H * r1, x2 + H * r2, x3 + H * r3)
-        x0 += h6 * (p0 + 2 * q0 + 2 * r0 + s0)
-        x1 += h6 * (p1 + 2 * q1 + 2 * r1 + s1)
-        x2 += h6 * (p2 + 2 * q2 + 2 * r2 + s2)
-        x3 += h6 * (p3 + 2 * q3 + 2 * r3 + s3)
-        if (k + 1) % every == 0:
-            y = NUM * x0
-    return y
-
-
-def hand_solve_ivp(method: str = "RK45", rtol: float = RTOL, atol: float = ATOL):
-    from scipy.integrate import solve_ivp
-    t_eval = np.linspace(0.0, STOP, int(round(STOP / DT_OUT)) + 1)
-    sol = solve_ivp(f_hand, (0.0, STOP), np.zeros(4), method=method, rtol=rtol, atol=atol, t_eval=t_eval)
-    return NUM * sol.y[0, -1], sol
+from maglev_loop import (ATOL, DIAGRAM, DT_OUT, H, HERE, NUM, RTOL, STOP, bdsim_runner, hand_rk4,
+                         hand_rk4_floats, hand_solve_ivp, median_time, pathsim_runner, startup_time)
 
 
 def solve_ivp_runner(method: str, rtol: float, atol: float):
@@ -130,6 +50,8 @@ def reference_trace():
 
 # ---- gflow ---------------------------------------------------------------------------------
 def gflow_runner(solver: str, rtol: float = RTOL, atol: float = ATOL):
+    """gflow's Python engine (backend python: the figures of this script and bench_instructions.py stay
+    comparable across commits; bench_native.py compares the C backend)."""
     import gflow
     if solver == "rk4":
         model = gflow.load(DIAGRAM, settings=dict(solver="rk4", step=H, output_step=DT_OUT))
@@ -138,75 +60,9 @@ def gflow_runner(solver: str, rtol: float = RTOL, atol: float = ATOL):
                                                   max_step=STOP / 50))
 
     def run():
-        r = model.run()
+        r = model.run(backend="python")
         run.trace = r["beam.y"]  # type: ignore[attr-defined]  # the last run's, for the accuracy column
         return float(r["beam.y"][-1]), r.stats
-
-    return run
-
-
-# ---- peers -----------------------------------------------------------------------------------
-def pid_tf():
-    """kp + ki/s + kd n s/(s + n) as one transfer function (num, den), for peers' LTI blocks."""
-    num = [KP + KD * N, KP * N + KI, KI * N]
-    den = [1.0, N, 0.0]
-    return num, den
-
-
-def bdsim_runner():
-    try:
-        import bdsim
-    except ImportError:
-        return None
-    num, den = pid_tf()
-
-    def run_wired():
-        import contextlib
-        import io
-        sim = bdsim.BDSim(animation=False, graphics=False, progress=False)
-        bd = sim.blockdiagram()
-        ref = bd.STEP(T=0.0)
-        err = bd.SUM("+-")
-        pid = bd.LTI_SISO(num, den)
-        sat = bd.CLIP(min=-VMAX, max=VMAX)
-        beam = bd.LTI_SISO([NUM], list(DEN))
-        bd.connect(ref, err[0])
-        bd.connect(beam, err[1])
-        bd.connect(err, pid)
-        bd.connect(pid, sat)
-        bd.connect(sat, beam)
-        with contextlib.redirect_stdout(io.StringIO()):
-            bd.compile()
-            out = sim.run(bd, T=STOP, dt=DT_OUT, solver="RK45", solver_args=dict(rtol=RTOL, atol=ATOL),
-                          watch=[beam])
-        return float(np.ravel(out.y0)[-1])
-
-    return run_wired
-
-
-def pathsim_runner():
-    try:
-        from pathsim import Connection, Simulation
-        from pathsim.blocks import Adder, Function, Scope, StepSource, TransferFunctionNumDen
-        from pathsim.solvers import RK4
-    except ImportError:
-        return None
-    num, den = pid_tf()
-
-    def run():
-        ref = StepSource(amplitude=1.0, tau=0.0)
-        err = Adder("+-")
-        pid = TransferFunctionNumDen(Num=num, Den=den)
-        sat = Function(lambda u: min(max(u, -VMAX), VMAX))
-        beam = TransferFunctionNumDen(Num=[NUM], Den=list(DEN))
-        sco = Scope(sampling_period=DT_OUT)
-        blocks = [ref, err, pid, sat, beam, sco]
-        conns = [Connection(ref, err[0]), Connection(beam, err[1], sco), Connection(err, pid),
-                 Connection(pid, sat), Connection(sat, beam)]
-        sim = Simulation(blocks, conns, dt=H, Solver=RK4, log=False)
-        sim.run(STOP, adaptive=False)
-        t, data = sco.read()
-        return float(np.ravel(data[0])[-1])
 
     return run
 
@@ -225,7 +81,7 @@ def tick_costs(solver: str, rtol: float, atol: float, ticks: int = 200, tick_s: 
         with open(path, "w") as f:
             f.write(text)
         m = gflow.load(path, settings=dict(solver=solver, rtol=rtol, atol=atol, max_step=1e-3, output_step=tick_s))
-    sim = Simulation(m.system, m.settings)
+    sim = Simulation(m.system, m.settings, backend="python")
     times, steps = [], []
     with sim.numerics():
         sim.events()
@@ -237,17 +93,6 @@ def tick_costs(solver: str, rtol: float, atol: float, ticks: int = 200, tick_s: 
             times.append(time.perf_counter() - t0)
             steps.append(sim.stats.steps + sim.stats.rejected - n0)
     return statistics.median(times), statistics.median(steps)
-
-
-def startup_time(repeat: int) -> float:
-    """A whole `gflow run diagrams/maglev_pid.yaml` process, median wall time."""
-    cmd = [sys.executable, "-m", "gflow.cli", "run", DIAGRAM, "--quiet"]
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, capture_output=True)
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main(argv=None) -> int:
@@ -306,8 +151,8 @@ def main(argv=None) -> int:
     for case, who, t, y, note in rows:
         print(f"{case:32s} {who:34s} {t:8.3f}s {y:10.6f}  {note}")
     print()
-    print(f"(a) gflow / hand-written numpy RK4 = {t_g4 / t_h4:.2f}   (target <= 2)")
-    print(f"(a) gflow / hand-written float RK4 = {t_g4 / t_f4:.2f}   (the fastest pure-Python loop)")
+    print(f"(a) gflow / hand-written numpy RK4 = {t_g4 / t_h4:.2f}   (numpy arrays of 4: a slow baseline)")
+    print(f"(a) gflow / hand-written float RK4 = {t_g4 / t_f4:.2f}   (the honest pure-Python baseline; C: bench_native.py)")
     if ps is not None:
         print(f"(a) PathSim / gflow                = {t_p4 / t_g4:.2f}")
     print(f"(b) gflow / solve_ivp RK45         = {t_g45 / t_s45:.2f}   (target <= 2)")
