@@ -28,6 +28,7 @@ from gflow.params import FLOAT, INT, STR, VECTOR
 
 ACTUATION = ("same_tick", "next_tick")
 UNITS = ("volts", "counts")
+DECODES = ("floor", "mid")  # analog_in's counts to volts: c * q, or (c + 0.5) * q
 DUTY_MAX = 255  # 8-bit PWM (Arduino analogWrite, LINX 0x0083)
 
 
@@ -68,13 +69,19 @@ class AnalogIn(Block):
     """Reads analog inputs of a board (LINX analog read) every sample_time: volts or ADC counts.
 
     One channel gives the output y; several give one output per channel, a<channel> (a0,
-    a1, ...). Volts = counts * reference / divisor, where the reference is the board's (it
-    says so when the session opens: 5 V on a Nano) and divisor the full-scale count (1023,
-    as gflow's client and virtual board use, or 1024: which LabVIEW uses is not confirmed).
-    Simulation twin: the ADC model of hall_sensor applied to sim_volts (what its pins would
-    see): counts = round(V / (vref / divisor)) clipped to 0 .. 2**bits - 1. To close a loop
-    through a modelled sensor in simulation use hall_sensor (same quantization), and swap it
-    for analog_in with `hardware:` (diagrams/parts/beam_rig_*.yaml).
+    a1, ...). Volts = counts * reference / divisor (decode: floor), where the reference is the
+    board's (it says so when the session opens: 5 V on a Nano) and divisor the full-scale count
+    (1023, as gflow's client and virtual board use, or 1024: which LabVIEW uses is not
+    confirmed). A count c of an ADC that truncates (the ATmega's, c = floor(V * 1024 / ref);
+    simavr's, floor(V * 1023 / ref)) stands for the volts from c to c + 1 steps: decode: mid reads
+    it as the middle, (c + 0.5) * reference / divisor, where floor reads it half a step low on
+    average (the default, floor, is right for an ADC that rounds).
+    The same decoding in simulation, in a LINX run (the runner's, gflow/hardware/io.py) and on
+    the chip (arithmetic(), gflow/deploy). Simulation twin: an ADC on sim_volts (what its pins
+    would see), clipped to 0 .. 2**bits - 1: with floor the ADC model of hall_sensor,
+    counts = round(V / (vref / divisor)); with mid a truncating one, floor(V / (vref / divisor)).
+    To close a loop through a modelled sensor in simulation use hall_sensor (a rounding ADC,
+    decoded as floor does), and swap it for analog_in with `hardware:` (diagrams/parts/beam_rig_*.yaml).
     """
 
     type_name = "analog_in"
@@ -88,6 +95,10 @@ class AnalogIn(Block):
         Param("unit", STR, default="volts", choices=UNITS, doc="volts, or counts (the raw ADC value)"),
         Param("divisor", INT, default=1023, choices=(1023, 1024),
               doc="counts per reference: volts = counts * reference / divisor"),
+        Param("decode", STR, default="floor", choices=DECODES,
+              doc="counts to volts: floor, counts * reference / divisor (right for an ADC that rounds); mid, "
+                  "(counts + 0.5) * reference / divisor, the middle of the count's step (right for one that "
+                  "truncates, as the ATmega's: floor reads it half a count low on average)"),
         Param("bits", INT, default=10, ge=1, le=16, doc="ADC resolution (10 on a Nano): the twin's largest count"),
         Param("vref", FLOAT, "V", default=5.0, gt=0, doc="the twin's ADC reference (on a board: the board's own)"),
         Param("sim_volts", VECTOR, "V", default=[0.0], min_len=1,
@@ -116,17 +127,24 @@ class AnalogIn(Block):
         p.single = len(p.channel_list) == 1
         p.scale = p.vref / p.divisor
         p.count_max = float(2 ** p.bits - 1)
+        p.offset = 0.5 if p.decode == "mid" else 0.0  # counts added before scaling
         return p
 
     def hardware_io(self, p):
-        return IODecl(ANALOG_IN, p.device, p.channel_list, "channels",
-                      full_scale=float(p.divisor) if p.unit == "volts" else None)
+        volts = p.unit == "volts"
+        return IODecl(ANALOG_IN, p.device, p.channel_list, "channels", full_scale=float(p.divisor) if volts else None,
+                      offset=p.offset if volts else 0.0)
+
+    def volts(self, counts, p):
+        """ADC counts to volts, as decode says (the runner's and the chip's decoding too)."""
+        return (counts + p.offset) * p.scale
 
     def initial_state(self, p):
-        """The twin's reading: sim_volts through the ADC."""
+        """The twin's reading: sim_volts through the ADC (rounding, or truncating for decode: mid)."""
         volts = np.broadcast_to(np.asarray(p.sim_volts, dtype=float), (len(p.channel_list),))
-        counts = np.minimum(np.maximum(np.floor(volts / p.scale + 0.5), 0.0), p.count_max)
-        return counts * p.scale if p.unit == "volts" else counts
+        counts = np.floor(volts / p.scale + (0.0 if p.decode == "mid" else 0.5))
+        counts = np.minimum(np.maximum(counts, 0.0), p.count_max)
+        return self.volts(counts, p) if p.unit == "volts" else counts
 
     def output(self, t, x, u, p):
         return x[0] if p.single else tuple(x)
@@ -136,10 +154,13 @@ class AnalogIn(Block):
 
     def arithmetic(self, p, w):
         """On the chip (gflow/deploy): u<k>, the ADC count of channel k this tick, to y<k> (volts, as
-        the twin's counts * vref / divisor, or the count itself)."""
+        volts(): counts * vref / divisor, (counts + 0.5) * vref / divisor for decode: mid; or the count)."""
+        n = range(len(p.channel_list))
         if p.unit == "counts":
-            return Kernel(output=tuple(f"y{k} = u{k}" for k in range(len(p.channel_list))))
-        return Kernel(output=tuple(f"y{k} = u{k} * {w.lit(p.scale)}" for k in range(len(p.channel_list))))
+            return Kernel(output=tuple(f"y{k} = u{k}" for k in n))
+        if p.offset:
+            return Kernel(output=tuple(f"y{k} = (u{k} + {float_text(p.offset)}) * {w.lit(p.scale)}" for k in n))
+        return Kernel(output=tuple(f"y{k} = u{k} * {w.lit(p.scale)}" for k in n))
 
 
 class PWMOut(Block):

@@ -37,7 +37,8 @@ class IODecl:
     channels: analog channels, pins or line fields (whole numbers); param: the block
     parameter they come from (where a check of them points). Outputs: actuation (AT_ONCE or
     NEXT_TICK) and safe, the command sent on every way out. ANALOG_IN: full_scale, the count
-    at the reference (volts = counts * reference / full_scale), None for raw counts.
+    at the reference (volts = (counts + offset) * reference / full_scale), None for raw counts;
+    offset, counts added first (0.5: the middle of a truncating ADC's step).
     LINE_IN: timeout_s, how long without a line with the field ends a run.
     """
 
@@ -48,6 +49,7 @@ class IODecl:
     actuation: str = AT_ONCE
     safe: float = 0.0
     full_scale: float | None = None
+    offset: float = 0.0
     timeout_s: float | None = None
 
     def __post_init__(self):

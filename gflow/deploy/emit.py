@@ -54,6 +54,7 @@ class DeployedModel:
     source: str | None = None      # the diagram's path
     sets: dict = field(default_factory=dict)
     method: str = dz.DEFAULT
+    adc_offsets: tuple[float, ...] = ()  # per ADC channel: counts its analog_in adds before scaling (decode: mid)
 
     @property
     def params(self) -> dict[int, tuple[str, str, float]]:
@@ -207,12 +208,13 @@ def _render(checked, parts: dict[int, Part], seq: list[int], rate: float, slots:
     def sig(i: int, j: int) -> str:
         return f"s{i}_{j}"
 
-    x_at, adc_at, pwm_at, n_x, adc, pins = {}, {}, {}, 0, [], []
+    x_at, adc_at, pwm_at, n_x, adc, pins, offsets = {}, {}, {}, 0, [], [], []
     for i in seq:
         p = parts[i]
         x_at[i], adc_at[i], pwm_at[i] = n_x, len(adc), len(pins)
         n_x += p.n_x
         adc += list(p.adc)
+        offsets += [p.adc_offset] * len(p.adc)
         pins += list(p.pins)
     outputs, updates, statements, x0 = [], [], [], []
     for i in seq:
@@ -255,7 +257,7 @@ def _render(checked, parts: dict[int, Part], seq: list[int], rate: float, slots:
     header = _header(name, rate, len(adc), len(pins), len(slots), len(log))
     c_source = _source(name, rate, adc, pins, slots, log, x0, tables, head, body, summary)
     return DeployedModel(c_source, header, rate, tuple(adc), tuple(pins), log, slots, summary, est, statements,
-                         method=method)
+                         method=method, adc_offsets=tuple(offsets))
 
 
 def _dim(n: int) -> int:

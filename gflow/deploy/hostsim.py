@@ -8,13 +8,17 @@ point of 1 mm, the coil at supply * (duty A - duty B) / 255) advances on the har
 the two agree to ~1e-12 mm). At each tick the Hall sensor's volts (the paper's calibration
 table, linear, as the harness) go through the ADC as simavr converts them: millivolts rounded,
 then floor(mV * 1023 / Vcc_mV), at most 1023 (`adc="simavr"`), or unquantized, counts =
-V * 1023 / Vcc as a float (`adc="ideal"`: the model compiled with GF_ADC_T float).
+V * 1023 / Vcc as a float, less the half count that an analog_in with decode: mid adds (`adc="ideal"`:
+the model compiled with GF_ADC_T float; it decodes the volts exactly).
 
 Timing: by default the beam is read at the tick and the duty acts from it (the sampled loop of
 the textbook). SIMULATED_CHIP is the timing of gflow's firmware on the simulated chip: the
-conversion starts 141 us (1664 + 600 cycles) before the tick, the duty is written some 400 us
-into it (the tick's cycles); with it, 97 % of the logged samples of a 1 kHz maglev run equal the
-chip's, the rest one ADC count off where a count changes a tick earlier or later.
+conversion starts 141 us (1664 + 600 cycles) before the tick, the duty acts some 450 us
+into it (the tick's cycles and the simulator's own lags; fitted to the chip's logs on the
+harness's 100 us and on a 10 us beam step): with it the logged samples of a 1 kHz maglev run
+(decode: mid) equal the chip's in 74 to 100 % of the ticks, the rest one ADC count off where a
+count changes a tick earlier or later (the tick's phase against the harness's grid, and the
+host's frames' interrupts, differ from run to run).
 
 The result is the logged signals at t = k / rate, sample by sample comparable with the
 simulated chip's (gflow run --target deployed --device nano=sim).
@@ -37,7 +41,7 @@ CAL_MM = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0)
 CAL_V = (0.93, 0.976, 1.4, 1.9, 2.2, 2.33, 2.38, 2.43, 2.45, 2.46, 2.48, 2.49, 2.51)
 ADCS = ("simavr", "ideal")
 HARNESS_STEP_S = 1e-4  # the harness's beam step (firmware/sim/harness.c TICK_US_DEFAULT)
-SIMULATED_CHIP = {"adc_lead_s": 1.4e-4, "latency_s": 4e-4}  # gflow_deployed on simavr (see above)
+SIMULATED_CHIP = {"adc_lead_s": 1.4e-4, "latency_s": 4.5e-4}  # gflow_deployed on simavr (see above)
 
 
 @dataclass(frozen=True)
@@ -54,10 +58,12 @@ class BeamRig:
     def hall_volts(self, y_mm: float) -> float:
         return float(np.interp(self.offset_mm + y_mm, CAL_MM, CAL_V))
 
-    def counts(self, volts: float, adc: str) -> float:
+    def counts(self, volts: float, adc: str, offset: float = 0.0) -> float:
+        """simavr's count of the volts; "ideal": the float count that the model decodes to them
+        exactly (less offset, the counts its analog_in adds: 0.5 for decode: mid)."""
         v = min(max(volts, 0.0), self.vcc)
         if adc == "ideal":
-            return v * 1023.0 / self.vcc
+            return v * 1023.0 / self.vcc - offset
         mv = int(np.floor(v * 1000.0 + 0.5))  # lround of a non-negative value
         return float(min(mv * 1023 // int(round(self.vcc * 1000.0)), 1023))
 
@@ -143,22 +149,23 @@ def simulate(model: DeployedModel, stop: float, *, rig: BeamRig = BeamRig(), adc
                          "BeamRig(pin_a=..., pin_b=..., channel=...)")
     ia, ib = pins.index(rig.pin_a), pins.index(rig.pin_b)
     where = list(model.adc_channels).index(rig.channel)
+    offset = model.adc_offsets[where] if model.adc_offsets else 0.0
     Phi, Gamma = _beam_zoh(step_s)
     pending = sorted((sets or {}).items())
     x, u, new_u = np.zeros(2), 0.0, 0.0
     out = np.empty((n, len(model.log_names)))
     ys, coil = np.empty(n), np.empty(n)
     counts = [0.0] * len(model.adc_channels)
-    reading = rig.counts(rig.hall_volts(0.0), adc)  # before the first tick: the beam at rest
+    reading = rig.counts(rig.hall_volts(0.0), adc, offset)  # before the first tick: the beam at rest
     for g in range(n * m):
         k, r = divmod(g, m)
         if lead and r == m - lead:  # the conversion for tick k + 1
-            reading = rig.counts(rig.hall_volts(x[0]), adc)
+            reading = rig.counts(rig.hall_volts(x[0]), adc, offset)
         if r == 0:
             while pending and pending[0][0] <= k * T + 1e-12:
                 host.set(pending.pop(0)[1])
             ys[k] = x[0]
-            counts[where] = reading if lead else rig.counts(rig.hall_volts(x[0]), adc)
+            counts[where] = reading if lead else rig.counts(rig.hall_volts(x[0]), adc, offset)
             duty = host.tick(counts)
             out[k] = host.logged()
             new_u = coil[k] = rig.supply_v * (duty[ia] - duty[ib]) / 255.0

@@ -317,7 +317,7 @@ class LinxDevice(Device):
         if channels:
             for b in analog:
                 scale = self._scale[b.name]
-                b.hand_in(Z, [counts[channels.index(c)] * scale for c in b.decl.channels])
+                b.hand_in(Z, [(counts[channels.index(c)] + b.decl.offset) * scale for c in b.decl.channels])
 
     def after_hit(self, Z, t: float) -> None:
         """After the hits: the same_tick writes due now, in flight while the loop integrates on."""
