@@ -66,6 +66,10 @@ DEVICE_DOCS = {
     "boot_wait": "seconds to wait for the board's bootloader after opening (default 2 for a device path, "
                  "0 for a URL)",
     "custom_command": "linx: use gflow's 0xFC00 exchange where the board has it",
+    "on_host_silent": "--target deployed: what the board does when its host falls silent: keep (regulate on, "
+                      "the default) or stop (every output 0)",
+    "host_timeout": "--target deployed, on_host_silent: stop: seconds without a frame from the host before "
+                    "the board stops (0.01 to 60, default 0.5)",
     "doc": "notes on the device",
 }
 
@@ -280,14 +284,16 @@ def simulation_schema() -> dict:
 
 
 def devices_schema() -> dict:
-    from .hardware.device_config import DEVICE_KEYS, LINX_BAUDS, PROTOCOLS
+    from .hardware.device_config import DEVICE_KEYS, LINX_BAUDS, ON_HOST_SILENT, PROTOCOLS
     positive, whole = Param("", FloatType(), gt=0), Param("", IntType(), ge=0)
     kinds = {"protocol": {"enum": list(PROTOCOLS), "default": PROTOCOLS[0]},
              "port": {"type": "string", "minLength": 1},
              "baud": _any_of(_number(Param("", IntType(), gt=0), integer=True)),
              "timeout": _any_of(_number(positive)), "retries": _any_of(_number(whole, integer=True)),
              "boot_wait": _any_of(_number(Param("", FloatType(), ge=0))),
-             "custom_command": {"type": "boolean", "default": True}, "doc": {}}
+             "custom_command": {"type": "boolean", "default": True},
+             "on_host_silent": {"enum": list(ON_HOST_SILENT), "default": ON_HOST_SILENT[0]},
+             "host_timeout": _any_of(_number(Param("", FloatType(), ge=0.01, le=60))), "doc": {}}
     props = {k: dict(kinds.get(k, {}), description=DEVICE_DOCS.get(k, f"the device's '{k}'")) for k in DEVICE_KEYS}
     device = {"type": "object", "description": "a board the hardware blocks talk to (docs/hardware.md)",
               "properties": props, "additionalProperties": False,

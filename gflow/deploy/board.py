@@ -88,6 +88,7 @@ class DeployedBoard:
         self.bad_frames = 0
         self.n_log: int | None = None
         self.last_tick = -1
+        self.answer_tick = -1
         self._closing = threading.Event()
         self._reader = threading.Thread(target=self._read, name="deployed-board", daemon=True)
         self._reader.start()
@@ -154,6 +155,7 @@ class DeployedBoard:
             if packet == STREAM_PACKET:
                 self._row(data)
             else:
+                self.answer_tick = self.last_tick   # the last row before this answer: a write's tick (the panel's log)
                 self.answers.put((packet, status, data))
 
     def _row(self, data: bytes) -> None:

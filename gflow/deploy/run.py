@@ -28,9 +28,9 @@ from pathlib import Path
 
 from ..errors import UsageError
 from .board import BAUD, CMD_SYNC, BoardError, DeployedBoard
-from .discretize import DEFAULT as DEFAULT_METHOD
 from .image import FIRMWARE_DIR, Image, build, flash
 
+SIM_STEP_US = 100                # nano=sim: the beam's step (firmware/sim/harness.c TICK_US_DEFAULT)
 PLANT_COLUMN = "sim.beam_y_mm"   # nano=sim: the simulated beam's deflection at each tick, unquantized
 WIRE_SHARE = 0.6          # of the link's bytes/s the stream may take (answers need the rest)
 HEARTBEAT_S = 0.1         # a sync this often feeds the board's host-silence watch
@@ -102,13 +102,13 @@ def prepare(path: str, *, devices: dict, settings: dict, sets: dict, set_at: lis
     name, cfg = _device(diagram, devices)
     d0, c0, p0 = (check(path, target="hardware", settings=settings, sink=DiagnosticSink()) if sets
                   else (diagram, checked, plan))
-    model = emit(c0, p0, method=method or DEFAULT_METHOD, source=path)
+    model = emit(c0, p0, method=method, source=path)
     slots, rebuilt = {}, False
     if sets:
         try:
             slots = model.retune(sets)
         except DiagramError:          # a structural change: this run's image carries the --set
-            model, rebuilt = emit(checked, plan, method=method or DEFAULT_METHOD, source=path, sets=sets), True
+            model, rebuilt = emit(checked, plan, method=method, source=path, sets=sets), True
     return checked, model, rebuilt, slots, _later(model, sets, slots, set_at), name, cfg
 
 
@@ -133,20 +133,23 @@ def decimation(rate_hz: float, n_log: int, baud: int = BAUD) -> int:
 
 
 def sim_options(url: str) -> dict:
-    """`sim?speed=0&pwm=PATH`: the simulated chip's pace (1 real time, 0 as fast as it goes) and where
-    its PWM pins' CSV goes (default: a temporary file)."""
+    """`sim?speed=0&pwm=PATH&step_us=N`: the simulated chip's pace (1 real time, 0 as fast as it goes),
+    where its PWM pins' CSV goes (default: a temporary file) and the beam's step (the harness's
+    --tick-us: the plant advances, sees the duties and sets A0's volts every N us; 100 by default)."""
     from urllib.parse import parse_qs
     query = parse_qs(url.partition("?")[2], keep_blank_values=True)
-    unknown = set(query) - {"speed", "pwm"}
+    unknown = set(query) - {"speed", "pwm", "step_us"}
     try:
         speed = float(query.get("speed", ["1"])[-1])
     except ValueError:
         speed = -1.0
-    if unknown or not math.isfinite(speed) or speed < 0:
+    step = query.get("step_us", [str(SIM_STEP_US)])[-1]
+    if unknown or not math.isfinite(speed) or speed < 0 or not step.isdigit() or not 1 <= int(step) <= 1000:
         raise UsageError(f"gflow run: --device ...={url}: the simulated chip takes sim, sim?speed=X (X >= 0: "
-                         "1 real time, 0 as fast as it goes) and &pwm=PATH\n  fix: e.g. --device nano=sim?speed=0")
+                         "1 real time, 0 as fast as it goes), &pwm=PATH and &step_us=N (the beam's step, 1..1000 "
+                         "us)\n  fix: e.g. --device nano=sim?speed=0")
     pwm = query.get("pwm", [None])[-1]
-    return {"speed": speed, "pwm": Path(pwm) if pwm else None}
+    return {"speed": speed, "pwm": Path(pwm) if pwm else None, "step_us": int(step)}
 
 
 def _simnano():
@@ -181,6 +184,8 @@ class _Signals:
 class _Session:
     """The board (and the simulated chip behind it, for `sim`) of one run, opened and closed for sure."""
 
+    record_period_s = 1e-4    # `sim`: the harness's pin CSV, a row this often (the panel's long runs take fewer)
+
     def __init__(self, url: str, image: Image, cfg, *, quiet: bool, workdir: Path):
         self.url, self.image, self.cfg, self.quiet, self.workdir = url, image, cfg, quiet, workdir
         self.sim = None
@@ -193,8 +198,9 @@ class _Session:
             sn = _simnano()
             self.sim = sn.SimulatedNano(elf=self.image.elf, beam=True, pwm_csv=opts["pwm"] or self.workdir / "pwm.csv",
                                         speed=opts["speed"], stderr_path=self.workdir / "harness.log",
-                                        record_period_s=1e-4,
-                                        extra_args=("--tick-csv", str(self.workdir / "ticks.csv")))
+                                        record_period_s=self.record_period_s,
+                                        extra_args=("--tick-csv", str(self.workdir / "ticks.csv"),
+                                                    "--tick-us", str(opts["step_us"])))
             self.sim.start()
             port, boot = self.sim.port, 0.0
         else:

@@ -275,8 +275,25 @@ def test_set_at_and_sim_options_parse():
     assert parse_set_at(["1.5:pid.kp=8", "0.2:ref.final=0.3"]) == [(0.2, "ref.final", 0.3), (1.5, "pid.kp", 8)]
     with pytest.raises(UsageError):
         parse_set_at(["-1:pid.kp=8"])
-    assert sim_options("sim") == {"speed": 1.0, "pwm": None}
-    assert sim_options("sim?speed=0&pwm=/tmp/p.csv") == {"speed": 0.0, "pwm": Path("/tmp/p.csv")}
+    assert sim_options("sim") == {"speed": 1.0, "pwm": None, "step_us": 100}
+    assert sim_options("sim?speed=0&pwm=/tmp/p.csv") == {"speed": 0.0, "pwm": Path("/tmp/p.csv"), "step_us": 100}
+    assert sim_options("sim?step_us=10")["step_us"] == 10
+    for bad in ("sim?step_us=0", "sim?step_us=2.5", "sim?step_us=5000", "sim?steps=10"):
+        with pytest.raises(UsageError):
+            sim_options(bad)
+
+
+def test_the_diagrams_discretize_setting_reaches_the_chip_unless_the_flag_says_otherwise(tmp_path):
+    """`simulation: discretize:` is the default of --discretize (run.prepare passes the flag's None on)."""
+    import shutil
+    from gflow.deploy.run import prepare
+    shutil.copytree(Path(DIAGRAM).parent / "parts", tmp_path / "parts")
+    text = Path(DIAGRAM).read_text().replace("sample_time: 0.001, lower: -12.0, upper: 12.0}", "n: 1000}")
+    path = tmp_path / "d.yaml"
+    path.write_text(text.replace("  output_step: 1.0e-3\n", "  output_step: 1.0e-3\n  discretize: zoh\n"))
+    for flag, want in ((None, "zoh"), ("backward_euler", "backward_euler")):
+        model = prepare(str(path), devices={}, settings={}, sets={}, set_at=[], method=flag)[1]
+        assert model.method == want and f"pid: continuous, 2 states, discretized by {want}" in model.summary[0]
 
 
 @pytest.mark.parametrize("rate, n_log", [(1000, 1), (1000, 4), (1000, 13), (2000, 4), (100, 13)])
