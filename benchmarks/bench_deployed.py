@@ -1,6 +1,8 @@
 """The paper's PID on the simulated chip at 1 kHz (--target deployed) against gflow's continuous
-simulation of the same gains, gflow's simulation of the deployed diagram (sampled, quantized) and
-the same gains through LINX at 100 Hz (the loop on the host, --target hardware), all on the
+simulation of the same gains, gflow's simulation of the deployed model (gflow.deploy.hostsim: the
+same model.c, simavr's ADC, the PWM duties, the firmware's timing; sample by sample against the
+chip's log), gflow's plain simulation of the deployed diagram (its twin) and the same gains through
+LINX at 100 Hz (the loop on the host, --target hardware), all on the
 simulated ATmega328P with the beam on its pins. Prints the step metrics, the tick's cycles and
 the image's size; writes docs/deploy.png.
 
@@ -47,7 +49,31 @@ def deployed_run(tmp: Path):
     proc = cli("run", str(DEPLOYED), "--target", "deployed", "--device", "nano=sim?speed=0", "--stop", str(STOP),
                "--out", str(out))
     log = read_csv(out)
-    return log["t"], log["simbeam_y_mm"], log["beamy_mm"], proc.stdout
+    return log, proc.stdout
+
+
+def hostsim_run():
+    """gflow's simulation of the deployed diagram (gflow.deploy.hostsim): the same model.c on the host,
+    float32, simavr's truncating 10-bit ADC, the PWM duties, the firmware's timing."""
+    from gflow.deploy.emit import deploy
+    from gflow.deploy.hostsim import SIMULATED_CHIP, simulate
+    return simulate(deploy(str(DEPLOYED)), STOP, adc="simavr", **SIMULATED_CHIP)
+
+
+def sample_by_sample(log: dict, sim: dict) -> list[str]:
+    """The chip's logged rows against hostsim's at the same ticks: the logged beam.y (the ADC's reading,
+    decoded) and the simulated beam itself (the harness's sim.beam_y_mm against hostsim's y_mm)."""
+    k = np.rint(log["t"] * 1000.0).astype(int)  # a row lost on the link is left out of both
+    k = k[k < len(sim["t"])]
+    rows = []
+    for what, chip, host in (("logged beam.y (the ADC's reading)", log["beamy_mm"], sim["beam.y"]),
+                             ("the beam (plant) itself", log["simbeam_y_mm"], sim["y_mm"]),
+                             ("logged pid.y, V", log["pidy_V"], sim["pid.y"])):
+        d = np.asarray(chip[: len(k)], dtype=float) - np.asarray(host, dtype=float)[k]
+        same = np.mean(np.float32(chip[: len(k)]) == np.float32(np.asarray(host)[k])) * 100.0
+        rows.append(f"  {what:36s} max |d| {np.max(np.abs(d)):.4f}  RMS {np.sqrt(np.mean(d ** 2)):.4f}  "
+                    f"identical {same:5.1f} % of {len(k)} samples")
+    return rows
 
 
 def twin_run(tmp: Path):
@@ -83,12 +109,17 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         cont = api.run(str(REPO / "diagrams" / "maglev_pid.yaml"), stop=STOP, set={"ref.final": 0.5, "ref.t_step": 0.1})
+        sim = hostsim_run()
         traces = {"continuous (maglev_pid.yaml, filtered PID)": (cont.t, cont["beam.y"]),
-                  "gflow's simulation of the deployed diagram": twin_run(tmp)}
-        t, plant, measured, report = deployed_run(tmp)
-        traces["on the simulated chip, 1 kHz (--target deployed)"] = (t, plant)
+                  "gflow's simulation of the deployed model (hostsim)": (sim["t"], sim["y_mm"]),
+                  "plain simulation of the deployed diagram (twin)": twin_run(tmp)}
+        log, report = deployed_run(tmp)
+        t, measured = log["t"], log["beamy_mm"]
+        traces["on the simulated chip, 1 kHz (--target deployed)"] = (t, log["simbeam_y_mm"])
         traces["through LINX at 100 Hz (--target hardware)"] = linx_run(tmp)
     print(report)
+    print("the chip's logged samples against gflow's simulation of the deployed model (hostsim), tick by tick:")
+    print("\n".join(sample_by_sample(log, sim)))
     print(f"{'run':52s} {'final mm':>9s} {'overshoot':>10s} {'rise':>7s} {'settle 2 %':>11s} {'settle 5 %':>11s}"
           f" {'last 0.5 s: min..max':>22s}")
     for name, (tt, yy) in traces.items():
@@ -103,7 +134,7 @@ def main() -> None:
     fig, (top, zoom) = plt.subplots(2, 1, figsize=(9, 7.5))
     linx = "through LINX at 100 Hz (--target hardware)"
     chip = "on the simulated chip, 1 kHz (--target deployed)"
-    colors = dict(zip(traces, ("C0", "C1", "C2", "C3")))
+    colors = dict(zip(traces, ("C0", "C1", "C4", "C2", "C3")))
     for name in (linx, chip):
         top.plot(*traces[name], label=name, lw=1.0, color=colors[name])
     top.set_ylim(-1.2, 2.2)
