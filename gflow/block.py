@@ -39,9 +39,10 @@ How to add a block type (one class in one module of blocks/):
    calling `modes` on the step's dense output: keep it a cheap pure function of (t, x, u).
 9. Write the arithmetic once (gflow/kernel.py): a nonlinear block subclasses
    `KernelMethods` and writes `arithmetic(p, w)`, statements in the expression form
-   (gflow/codegen/form.py), from which its output, derivative and modes are derived; a linear
-   one subclasses `LinearKernel`, whose kernel comes from `linearize`. Runs fuse the kernel in
-   place of the method calls. Blocks with sampled or MAJOR state keep hand-written methods.
+   (gflow/codegen/form.py), from which its output, derivative, modes and (sampled: `zn<k>`
+   statements) update are derived; a linear one subclasses `LinearKernel`, whose kernel comes
+   from `linearize`. Runs fuse the kernel in place of the method calls (a sampled block's
+   state lives in Z: runs call its update). Blocks with MAJOR state keep hand-written methods.
    The contract test checks every kernel against the methods and linear ones against (A, B, C, D).
 10. A block that talks to a board under --target hardware sets `hardware = True` and returns
    from `hardware_io(p)` an IODecl (gflow/iodecl.py): the kind of I/O, device, channels,

@@ -6,11 +6,14 @@ A block gives its arithmetic in one of two ways (gflow.block's contract, item 9)
   expression form (gflow.codegen.form), its parameter values written by the literal writer w.
   A single run pastes them, on floats, into its generated functions (compile.py); a batch
   pastes their numpy rendering; and the block's `output`, `derivative` and `modes` methods are
-  that numpy rendering too (gflow.codegen.derive), so all three run the same arithmetic.
+  that numpy rendering too (gflow.codegen.derive), so all three run the same arithmetic. A
+  block with discrete state (sampled) writes `update` statements (the next state zn<k>): its
+  `update` method is their numpy rendering, which the runs call at the sample hits (its state
+  lives in Z), and the deployed model renders the same statements in C at the tick.
 - `LinearKernel`: a linear block's kernel is generated from its (A, B, C, D) (`linearize`);
   its methods are the matrix products of the same form.
 
-Blocks with neither (cubic table lookups, sampled and MAJOR-state blocks, hardware twins) are called
+Blocks with neither (cubic table lookups, MAJOR-state blocks, hardware twins) are called
 through their hand-written methods. The contract test checks every kernel against the methods.
 """
 
@@ -51,7 +54,7 @@ class KernelMethods:
     """A block whose arithmetic is its `arithmetic(p, w)` statements; put it before Block in the bases.
 
     The kernel a run fuses is those statements written with the run's writer, and output,
-    derivative and modes are their numpy rendering. A block whose arithmetic depends on the
+    derivative, modes and update are their numpy rendering. A block whose arithmetic depends on the
     parameters may return None from `arithmetic` for some of them and handle those in its own
     method, calling this one (super()) otherwise.
     """
@@ -77,23 +80,35 @@ class KernelMethods:
             raise NotImplementedError(f"{self.type_name} declares modes but no modes statements")
         return fn(t, x, u)
 
+    def update(self, t, x, u, p):
+        fn = derived(self, p).update
+        if fn is None:
+            raise NotImplementedError(f"{self.type_name} has discrete state but no update statements")
+        return fn(t, x, u)
+
 
 class LinearKernel:
     """A linear block whose kernel is generated from its (A, B, C, D); put it before Block in the bases.
 
-    `fusable(p)` says when the kernel applies (by default: continuous, at most KERNEL_ORDER
-    states); a linearize that cannot take parameters stacked per variant (a ValueError or
-    TypeError) leaves the block to its methods.
+    `fusable(p)` says when the kernel applies (by default: continuous or sampled, at most
+    KERNEL_ORDER states); a linearize that cannot take parameters stacked per variant (a
+    ValueError or TypeError) leaves the block to its methods. A continuous block's kernel is
+    y = C x + D u and dx = A x + B u; a sampled one's (its linearize gives the discrete matrices)
+    y = C x + D u and the update zn = A x + B u.
     """
 
     def fusable(self, p) -> bool:
-        return self.timing(p) is None and self.state_size(p) <= KERNEL_ORDER
+        timing = self.timing(p)
+        return (timing is None or isinstance(timing, tuple)) and self.state_size(p) <= KERNEL_ORDER
 
     def kernel(self, p, w=FLOATS):
         if not self.fusable(p):
             return None
         try:
             A, B, C, D = self.linearize(p)[:4]
-            return linear.statements(A, B, C, D, FLOATS if w is None else w)
+            k = linear.statements(A, B, C, D, FLOATS if w is None else w)
         except (ValueError, TypeError):
             return None
+        if self.timing(p) is None:
+            return k
+        return Kernel(output=k.output, update=tuple("zn" + s[2:] for s in k.derivative))  # dx<i> = ...

@@ -4,7 +4,8 @@ A kernel statement assigns one expression to one name. Its names: `t` (time), `u
 (inputs), `x0, ...` (the block's state), `y0, ...` (outputs, assigned by the output
 statements), `dx0, ...` (derivatives, assigned by the derivative statements), `w0, ...`
 (temporaries), `m0, ...` (modes held over the step), `nm0, ...` (the modes from here on,
-assigned by the modes statements), `INF`, `NAN`, and `LA[k]` (a batch's per-variant value k).
+assigned by the modes statements), `zn0, ...` (a discrete state's next value, assigned by the
+update statements), `INF`, `NAN`, and `LA[k]` (a batch's per-variant value k).
 Its expressions are typed numbers or truth values:
 
 - numbers: literals, names, `+ - *` of numbers, `/` by a non-zero literal, unary minus,
@@ -20,6 +21,14 @@ Nothing else (no `**`, no division by a signal, no other call): every construct 
 on floats, on numpy arrays and in C, and none raises on floats where numpy returns inf or nan.
 NaN propagates as IEEE comparisons say (false): write `a if a > b else b` in the order that
 keeps a NaN input.
+
+The update statements of a block with discrete state (sampled) assign the next state `zn0,
+zn1, ...` from t, u<k> and x<k> (x: the state before the update, as the block's methods see
+it). They run after the block's output statements at the same (t, x, u) and may read what
+those assigned (their temporaries w<k> and outputs y<k>), so a value the output and the next
+state share is written once; they assign only zn<k> and w<k> and read no derivative or mode
+name. A block without direct feedthrough has output statements that read no input: its update
+computes what it needs from u itself.
 """
 
 from __future__ import annotations
@@ -30,26 +39,36 @@ import re
 from dataclasses import dataclass
 from functools import lru_cache
 
-NAME = re.compile(r"\b(dx|nm|u|x|y|w|m)(\d+)\b")
+NAME = re.compile(r"\b(dx|nm|zn|u|x|y|w|m)(\d+)\b")
 CONSTANTS = ("INF", "NAN")
 FUNCTIONS = ("sin", "cos", "abs", "floor")
 TABLE = "LA"  # a batch's per-variant values: LA[k]
 INTERP = "interp"  # the table lookup interp(a, (x...), (y...))
-_KERNEL_NAME = re.compile(r"(dx|nm|u|x|y|w|m)\d+|t")
+_KERNEL_NAME = re.compile(r"(dx|nm|zn|u|x|y|w|m)\d+|t")
+_UPDATE_TARGET = re.compile(r"(zn|w)\d+")
+_NOT_IN_UPDATE = re.compile(r"\b(dx|nm|m)\d+\b")
 _ARITH = (ast.Add, ast.Sub, ast.Mult, ast.Div)
 _COMPARE = (ast.Lt, ast.LtE, ast.Gt, ast.GtE, ast.Eq, ast.NotEq)
 
 
 @dataclass(frozen=True)
 class Kernel:
-    """A block's statements: its outputs, for continuous blocks its derivatives, and its modes."""
+    """A block's statements: its outputs, for continuous blocks its derivatives, its modes, and for
+    blocks with discrete state the update (zn<k>: the next state, after the output statements)."""
 
     output: tuple[str, ...] = ()
     derivative: tuple[str, ...] = ()
     modes: tuple[str, ...] = ()  # blocks with modes: nm0.. from u, x (as Block.modes)
+    update: tuple[str, ...] = ()  # blocks with discrete state: zn0.. from t, u, x and the output's w, y
 
     def statements(self) -> tuple[str, ...]:
-        return self.output + self.derivative + self.modes
+        return self.output + self.derivative + self.modes + self.update
+
+    def next_state_as_dx(self) -> "Kernel":
+        """The output, and the update as `dx<k>` statements (the deployed model's Part: x<k> at the next
+        tick, run after the output): zn<k> renamed dx<k>, which update statements never read."""
+        return Kernel(output=self.output,
+                      derivative=tuple(re.sub(r"\bzn(\d+)\b", r"dx\1", s) for s in self.update))
 
 
 class NotScalar(Exception):
@@ -208,6 +227,17 @@ def check(kernel: Kernel) -> Kernel:
     """The kernel, every statement of it checked (FormError on the first outside the form)."""
     for line in kernel.statements():
         parse(line)
+    for line in kernel.update:
+        target = parse(line).targets[0].id
+        if not _UPDATE_TARGET.fullmatch(target):
+            raise FormError(f"update statement {line!r} must assign the next state zn<k> or a temporary w<k>")
+        read = _NOT_IN_UPDATE.search(line.split("=", 1)[1])
+        if read:
+            raise FormError(f"update statement {line!r} reads {read.group(0)!r}: an update reads t, u, x, "
+                            "and the output's w and y")
+    for line in kernel.output + kernel.derivative + kernel.modes:
+        if parse(line).targets[0].id.startswith("zn"):
+            raise FormError(f"kernel statement {line!r} assigns a next state outside the update statements")
     return kernel
 
 
