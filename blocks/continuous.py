@@ -136,7 +136,7 @@ class CompanionForm(LinearKernel, Block):
     def derivative(self, t, x, u, p):
         return companion_step(x, u, p)
 
-    def fusable(self, p):  # sampled: the state is discrete, its update stays a method
+    def fusable(self, p):  # coefficients stacked per variant of a batch keep the methods
         return super().fusable(p) and np.ndim(p.a_rev) == 1 and np.ndim(p.c) == 1
 
     def update(self, t, x, u, p):

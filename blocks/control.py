@@ -8,7 +8,6 @@ from gflow.block import Block, Icon, Limits, Param, Port
 from gflow.kernel import Kernel, KernelMethods
 from gflow.notation import factors, frac, limits, num, text
 from gflow.params import BOOL, FLOAT, OPT_FLOAT, STR
-from gflow.numeric import clip
 
 from .continuous import CompanionForm, companion
 
@@ -104,6 +103,7 @@ class PID(KernelMethods, Block):
         p.limited = p.lower is not None or p.upper is not None
         p.has_p = p.kp != 0.0  # flags, not values, steer the code: kp may be one value per variant
         p.has_d = p.kd != 0.0
+        p.has_i = p.ki != 0.0
         p.mode = p.anti_windup if p.limited else "none"
         p.discrete = p.sample_time is not None
         p.kdn = p.kd * p.n if p.n is not None else 0.0  # one factor (stacked per variant in a batch)
@@ -132,51 +132,11 @@ class PID(KernelMethods, Block):
             return p.kp != 0.0 or p.kd != 0.0 or p.ki != 0.0  # backward Euler: I[k] uses e[k]
         return p.kp != 0.0 or p.kd != 0.0
 
-    def _errors(self, u, p):
-        """(proportional, integral, derivative) error signals."""
-        if p.setpoint_weighting:
-            r, ym = u
-            return p.b * r - ym, r - ym, p.c * r - ym
-        e = u[0]
-        return e, e, e
-
-    def _limit(self, v, p):
-        return clip(v, p.lo, p.hi) if p.limited else v
-
-    @staticmethod
-    def _clamps(v, rate, p):
-        """Clamping's condition: the unclipped output v beyond a limit and the integrator's input pushing it on."""
-        return ((v > p.hi) & (rate > 0)) | ((v < p.lo) & (rate < 0))
-
-    def _windup(self, rate, v, p, kb):
-        """The sampled integrator's increment corrected for anti-windup; v the unclipped output, kb the
-        tracking gain per sample (kb T)."""
-        if p.mode == "clamping":
-            return np.where(self._clamps(v, rate, p), 0.0, rate)
-        if p.mode == "back_calculation":
-            return rate + kb * (self._limit(v, p) - v)
-        return rate
-
-    # sampled form: z = [I[k-1], D[k-1], e_d[k-1]]
-    def _sampled(self, x, u, p):
-        ep, ei, ed = self._errors(u, p)
-        rate = p.kiT * ei
-        d = p.fd * x[1] + p.gd * (ed - x[2])
-        v = x[0] + rate + p.kp * ep + d
-        return v, rate, d, ed
-
-    def output(self, t, x, u, p):
-        if not p.discrete:
-            return super().output(t, x, u, p)  # the arithmetic's numpy rendering
-        if u is None:  # kp = ki = kd = 0: no feedthrough
-            return self._limit(x[0].copy(), p)
-        return self._limit(self._sampled(x, u, p)[0], p)
-
     def arithmetic(self, p, w):
         """The continuous form, x = [I, xf]: I' = ki e (anti-windup aside), xf' = n (e_d - xf),
-        D = kd n (e_d - xf); the sampled one keeps its methods (its state is discrete)."""
+        D = kd n (e_d - xf); the sampled one (sampled_arithmetic) has the discrete state z."""
         if p.discrete:
-            return None
+            return self.sampled_arithmetic(p, w)
         if p.setpoint_weighting:  # the proportional, integral and derivative errors
             errors = [f"w0 = {w.lit(p.b)} * u0 - u1", "w1 = u0 - u1", f"w2 = {w.lit(p.c)} * u0 - u1"]
             ep, ei, ed = "w0", "w1", "w2"
@@ -211,12 +171,12 @@ class PID(KernelMethods, Block):
         return Kernel(output=tuple((errors if u_fed(p) else []) + out),
                       derivative=tuple(errors + ([f"w3 = {v}"] if need_v else []) + der), modes=modes)
 
-    def tick_arithmetic(self, p, w):
-        """The sampled form as statements (on the chip, gflow/deploy): the output, and as `dx<k>` the next
-        state (run after the output, whose temporaries it reads), computing what output() and update()
-        compute, limits and anti-windup included."""
-        if not p.discrete:
-            return None
+    def sampled_arithmetic(self, p, w):
+        """The sampled form, z = [I[k-1], D[k-1], e_d[k-1]]: the output v = I[k-1] + ki T e_i + kp e_p + D[k]
+        clipped, D[k] = fd D[k-1] + gd (e_d - e_d[k-1]); the update I[k] = I[k-1] + ki T e_i, corrected
+        for anti-windup (clamping: 0 while v is beyond a limit and ki T e_i pushes it on; back-calculation:
+        + kb T (clip(v) - v)), D[k] and e_d. The update reads the output's w1..w3 (computed again there
+        when the output reads no input: kp = ki = kd = 0)."""
         if p.setpoint_weighting:
             errors = [f"w5 = {w.lit(p.b)} * u0 - u1", "w6 = u0 - u1", f"w7 = {w.lit(p.c)} * u0 - u1"]
             ep, ei, ed = "w5", "w6", "w7"
@@ -226,7 +186,8 @@ class PID(KernelMethods, Block):
         clip = f"{lo} if w3 < {lo} else {hi} if w3 > {hi} else w3"
         body = errors + [f"w1 = {w.lit(p.kiT)} * {ei}", f"w2 = {w.lit(p.fd)} * x1 + {w.lit(p.gd)} * ({ed} - x2)",
                          f"w3 = x0 + w1 + {w.lit(p.kp)} * {ep} + w2"]
-        if self.direct_feedthrough(p):
+        fed = p.has_p or p.has_d or p.has_i
+        if fed:
             out = body + [f"y0 = {clip}" if p.limited else "y0 = w3"]
         else:  # no gain: the output is the held integral
             out = [f"y0 = {clip.replace('w3', 'x0')}" if p.limited else "y0 = x0"]
@@ -236,16 +197,8 @@ class PID(KernelMethods, Block):
             step = f"w4 = w1 + {w.lit(p.kb * p.T)} * (({clip}) - w3)"
         else:
             step = "w4 = w1"
-        again = [] if self.direct_feedthrough(p) else body
-        return Kernel(output=tuple(out), derivative=tuple(again + [step, "dx0 = x0 + w4", "dx1 = w2", f"dx2 = {ed}"]))
-
-    def update(self, t, x, u, p):
-        v, rate, d, ed = self._sampled(x, u, p)
-        z = np.empty_like(x)
-        z[0] = x[0] + self._windup(rate, v, p, p.kb * p.T if p.kb is not None else None)
-        z[1] = d
-        z[2] = ed
-        return z
+        again = [] if fed else body
+        return Kernel(output=tuple(out), update=tuple(again + [step, "zn0 = x0 + w4", "zn1 = w2", f"zn2 = {ed}"]))
 
     def linearize(self, p):
         """Unclipped (A, B, C, D); inputs (u) or (r, ym); discrete matrices in the sampled form."""

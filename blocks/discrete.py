@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from gflow.block import Block, Icon, Param, Port
+from gflow.kernel import Kernel, KernelMethods
 from gflow.notation import frac, num, poly, text
 from gflow.params import FLOAT, OPT_FLOAT, STR
 
@@ -25,7 +26,7 @@ def sample_params(what: str = "the sample period") -> tuple[Param, Param]:
     )
 
 
-class UnitDelay(Block):
+class UnitDelay(KernelMethods, Block):
     """Delays its input by one sample: y[k] = u[k-1], y[0] = x0.
 
     No direct feedthrough: it breaks any feedback loop it sits on (an algebraic loop of
@@ -45,13 +46,8 @@ class UnitDelay(Block):
     def initial_state(self, p):
         return np.array([p.x0])
 
-    def output(self, t, x, u, p):
-        return x[0].copy()  # the engine holds this value while it updates x in place
-
-    def update(self, t, x, u, p):
-        z = np.empty_like(x)
-        z[0] = u[0]
-        return z
+    def arithmetic(self, p, w):
+        return Kernel(output=("y0 = x0",), update=("zn0 = u0",))
 
     def linearize(self, p):
         return np.zeros((1, 1)), np.ones((1, 1)), np.ones((1, 1)), np.zeros((1, 1))
@@ -60,7 +56,7 @@ class UnitDelay(Block):
         return Icon((frac("1", "z"), text(f"T = {num(p.sample_time)} s")))
 
 
-class ZeroOrderHold(Block):
+class ZeroOrderHold(KernelMethods, Block):
     """Samples its input at the hits and holds it in between: y(t) = u(t_k) for t_k <= t < t_k+1.
 
     Between the start and the first hit (at `offset`) it holds the input's initial value.
@@ -74,8 +70,8 @@ class ZeroOrderHold(Block):
     direct_feedthrough = True
     linear = True
 
-    def output(self, t, x, u, p):
-        return u[0]
+    def arithmetic(self, p, w):
+        return Kernel(output=("y0 = u0",))  # at the hits; held in between by the engine
 
     def linearize(self, p):
         return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), np.ones((1, 1))
@@ -117,7 +113,7 @@ class DiscreteStateSpace(StateSpaceForm):
 INTEGRATION_METHODS = ("forward_euler", "backward_euler", "trapezoidal")
 
 
-class DiscreteIntegrator(Block):
+class DiscreteIntegrator(KernelMethods, Block):
     """A sampled integrator y[k] ~ gain * integral of u, by forward Euler, backward Euler or the trapezoidal rule.
 
     At period T, with the accumulated state x (x[0] = x0):
@@ -165,29 +161,20 @@ class DiscreteIntegrator(Block):
         x[0] = p.x0
         return x
 
-    def _y(self, x, u, p):
-        if p.method == "forward_euler":
-            v = x[0]
-        elif p.method == "backward_euler":
-            v = x[0] + p.kT * u[0]
-        else:
-            v = x[0] + 0.5 * p.kT * (u[0] + x[1])
-        return np.minimum(np.maximum(v, p.lo), p.hi)
+    def arithmetic(self, p, w):
+        """The output clipped to the limits (when given), and the next state: y (forward Euler: the
+        clipped x0 + kT u; trapezoidal: and u[k])."""
+        limited = p.lower is not None or p.upper is not None
+        lo, hi = (w.lit(p.lo), w.lit(p.hi)) if limited else ("", "")
 
-    def output(self, t, x, u, p):
-        if u is None:  # forward Euler: the state is the output
-            return np.minimum(np.maximum(x[0], p.lo), p.hi).copy()
-        return self._y(x, u, p)
-
-    def update(self, t, x, u, p):
-        z = np.empty_like(x)
+        def clipped(v: str) -> str:
+            return f"{lo} if {v} < {lo} else {hi} if {v} > {hi} else {v}" if limited else v
         if p.method == "forward_euler":
-            z[0] = np.minimum(np.maximum(x[0] + p.kT * u[0], p.lo), p.hi)
-        else:
-            z[0] = self._y(x, u, p)
-        if p.method == "trapezoidal":
-            z[1] = u[0]
-        return z
+            return Kernel(output=(f"y0 = {clipped('x0')}",),
+                          update=(f"w0 = x0 + {w.lit(p.kT)} * u0", f"zn0 = {clipped('w0')}"))
+        v = f"x0 + {w.lit(p.kT)} * u0" if p.method == "backward_euler" else f"x0 + {w.lit(0.5 * p.kT)} * (u0 + x1)"
+        update = ("zn0 = y0", "zn1 = u0") if p.method == "trapezoidal" else ("zn0 = y0",)
+        return Kernel(output=(f"w0 = {v}", f"y0 = {clipped('w0')}"), update=update)
 
     def linearize(self, p):
         kT = p.kT

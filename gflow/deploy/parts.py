@@ -7,9 +7,10 @@ t) and, for a block with state, its next-state statements (`dx<k>`: x<k> at the 
   reference, ...): its own arithmetic, the same statements the simulation runs;
 - a continuous linear block (pid, lead_lag, transfer_function, ...): discretized at the tick
   (gflow.deploy.discretize) into discrete state-space statements;
-- a sampled block at the tick: its `tick_arithmetic(p, w)` where it has one (the sampled pid,
-  limits and anti-windup included), else, when it is linear, its own discrete (A, B, C, D)
-  (unit_delay, discrete_transfer_function, ...);
+- a sampled block at the tick: its kernel's output and update statements where it writes its
+  arithmetic (KernelMethods: the sampled pid, limits and anti-windup included; unit_delay,
+  discrete_integrator), else, when it is linear, its own discrete (A, B, C, D)
+  (discrete_transfer_function, discrete_state_space);
 - analog_in: u<k> is channel k's ADC count this tick; pwm_out: y1.. are the pins' duties;
   their `arithmetic(p, w)` (blocks/hardware.py).
 
@@ -43,6 +44,7 @@ class Part:
     x0: list[float] = field(default_factory=list)
     feedthrough: bool = True
     adc: tuple[int, ...] = ()  # analog_in: its channels
+    adc_offset: float = 0.0     # analog_in: counts added before scaling (0.5: decode: mid)
     pins: tuple[int, ...] = ()  # pwm_out: its pins
     summary: str | None = None
 
@@ -99,7 +101,7 @@ def _hardware(i: int, atom, T: float, w) -> Part | Refusal:
     k = b.arithmetic(p, w)
     if decl.kind == ANALOG_IN:
         return Part(i, name, b.type_name, k, [], len(info.outputs), feedthrough=False,
-                    adc=decl.channels)
+                    adc=decl.channels, adc_offset=decl.offset)
     return Part(i, name, b.type_name, k, list(atom.drivers), len(info.outputs), pins=decl.channels)
 
 
@@ -120,13 +122,14 @@ def _stateful(i: int, atom, T: float, rate_hz: float, method: str, continuous: b
             return Refusal(_param_pos(atom.spec, "sample_time"), RATE, f"block '{info.name}' runs every {period:g} s"
                            + (f" from {offset:g} s" if offset else ""), f"the deployed model has one tick, {T:g} s",
                            f"give it sample_time: {T:g} (and no offset), or make it continuous")
-    own = None if continuous or not hasattr(b, "tick_arithmetic") else b.tick_arithmetic(p, w)
+    own = None if continuous or not hasattr(b, "arithmetic") else b.kernel(p, w)  # its output and update
+    own = own.next_state_as_dx() if own is not None and own.update else None
     if own is not None:
         x0 = np.broadcast_to(np.asarray(info.x0, dtype=float), (info.n_states,)).tolist()
         return Part(i, info.name, b.type_name, own, list(atom.drivers), len(info.outputs), x0=x0,
                     feedthrough=bool(info.feedthrough),
-                    summary=f"{info.name}: sampled, {info.n_states} states, its own statements at "
-                            f"{dz.rate_text(rate_hz)}")
+                    summary=f"{info.name}: sampled, {info.n_states} state{'' if info.n_states == 1 else 's'}, "
+                            f"its own statements at {dz.rate_text(rate_hz)}")
     if not getattr(b, "linear", False) or b.time_delay(p) is not None:
         return _no_c(atom, "its state is updated by a hand-written method (it is not a linear block)",
                      "leave it in the simulation twin (hardware: entry) or replace it with a linear block")
@@ -158,7 +161,7 @@ def part_of(i: int, atom, plan, T: float, rate_hz: float, method: str, w) -> Par
         elif stateful:
             made = _stateful(i, atom, T, rate_hz, method, i in plan.x_slices, w)
         else:
-            k = b.kernel(p, w)
+            k = None if isinstance(info.timing, tuple) else b.kernel(p, w)  # sampled: its rate checked below
             if k is None and isinstance(info.timing, tuple) and getattr(b, "linear", False):
                 made = _stateful(i, atom, T, rate_hz, method, False, w)  # a sampled block without state (a hold)
             elif k is None:

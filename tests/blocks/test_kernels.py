@@ -1,6 +1,9 @@
 """Kernels (gflow/kernel.py, gflow/codegen/): every block's arithmetic, fused and derived, checked.
 
-- a kernel computes what the block's methods do (random points, limits, NaN);
+- a kernel computes what the block's methods do (random points, limits, NaN); a block with discrete
+  state (sampled) has update statements (the next state zn<k>, after the output statements) and
+  computes what its update method does (tests/blocks/test_kernels_update.py checks the sampled
+  blocks against references of their own: the textbook PID, scipy.signal.dlsim);
 - every kernel is in the expression form (gflow.codegen.form);
 - where the methods are derived from the kernel (KernelMethods), the numpy rendering on
   arrays (a batch of points, NaN among them) equals the float rendering point by point,
@@ -33,7 +36,17 @@ KERNEL_VARIANTS: dict[str, list[dict]] = {
     "hall_calibration": [{"extrapolate": True}],
     "transfer_function": [{"num": [1.0, 0.0, 0.0, 2.0], "den": [2.0, 0.0, 3.0, 1.0]}],
     "pid": [{"kp": 2.0, "ki": 3.0, "kd": 0.1, "n": 100.0, "lower": -1.0, "upper": 1.0},
-            {"kp": 2.0, "ki": 3.0, "lower": -1.0, "upper": 1.0, "anti_windup": "back_calculation", "kb": 1.5}],
+            {"kp": 2.0, "ki": 3.0, "lower": -1.0, "upper": 1.0, "anti_windup": "back_calculation", "kb": 1.5},
+            {"kp": 2.0, "ki": 30.0, "kd": 0.1, "n": 50.0, "sample_time": 0.01, "lower": -1.0, "upper": 1.0},
+            {"kp": 2.0, "ki": 30.0, "kd": 0.1, "sample_time": 0.01, "lower": -1.0, "upper": 1.0,
+             "anti_windup": "back_calculation", "kb": 4.0},
+            {"ki": 30.0, "sample_time": 0.01, "lower": -0.5, "upper": 0.5, "anti_windup": "none"},
+            {"sample_time": 0.01, "lower": -0.5, "upper": 0.5},
+            {"kp": 1.5, "ki": 20.0, "kd": 0.05, "n": 80.0, "sample_time": 0.01, "setpoint_weighting": True,
+             "b": 0.5, "c": 0.0, "lower": -1.0, "upper": 1.0}],
+    "discrete_integrator": [{"sample_time": 0.1, "lower": -0.5, "upper": 1.0},
+                            {"sample_time": 0.1, "method": "backward_euler", "gain": 2.0, "upper": 1.0},
+                            {"sample_time": 0.1, "method": "trapezoidal", "gain": -1.5, "lower": -1.0}],
 }
 KERNEL_TIMES = (0.0, 0.2, 0.37, 0.9, 2.5)
 
@@ -44,10 +57,11 @@ def _kernel_function(kernel, what: str, n_in: int, n_x: int, n_out: int, n_m: in
     names = {f"u{k}": f"u{k}" for k in range(n_in)} | {f"x{k}": f"x{k}" for k in range(n_x)}
     names |= {f"m{k}": f"m[{k}]" for k in range(n_m)} | {f"nm{k}": f"nm{k}" for k in range(n_m)}
     names |= {f"y{k}": f"y{k}" for k in range(n_out)} | {f"dx{k}": f"dx{k}" for k in range(n_x)}
-    names |= {f"w{k}": f"w{k}" for k in range(16)}
+    names |= {f"w{k}": f"w{k}" for k in range(16)} | {f"zn{k}": f"zn{k}" for k in range(n_x)}
     result = {"output": [f"y{k}" for k in range(n_out)], "derivative": [f"dx{k}" for k in range(n_x)],
-              "modes": [f"nm{k}" for k in range(n_m)]}[what]
-    body = [rename(line, names) for line in getattr(kernel, what)]  # unknown names raise here
+              "modes": [f"nm{k}" for k in range(n_m)], "update": [f"zn{k}" for k in range(n_x)]}[what]
+    lines = kernel.output + kernel.update if what == "update" else getattr(kernel, what)  # update: after the output
+    body = [rename(line, names) for line in lines]  # unknown names raise here
     src = ("def f(t, u, x, m=()):\n"
            + "".join(f"    u{k} = u[{k}]\n" for k in range(n_in))
            + "".join(f"    x{k} = x[{k}]\n" for k in range(n_x))
@@ -71,11 +85,15 @@ def test_kernel_computes_what_the_methods_do(tname, raw):
     kernel = blk.kernel(p)
     if kernel is None:
         return
-    assert info.timing is None or info.n_states == 0, f"{tname}: a kernel for a block with sampled/MAJOR state"
     n_in, n_x, n_out = len(info.inputs), info.n_states, len(info.outputs)
+    discrete = info.timing is not None and n_x > 0
+    assert info.timing in (None,) or isinstance(info.timing, tuple), f"{tname}: a kernel for a block with MAJOR state"
     out_f = _kernel_function(kernel, "output", n_in, n_x, n_out)
-    der_f = _kernel_function(kernel, "derivative", n_in, n_x, n_out, info.n_modes) if n_x else None
-    assert n_x == 0 or kernel.derivative, f"{tname}: a kernel with states needs derivative statements"
+    der_f = _kernel_function(kernel, "derivative", n_in, n_x, n_out, info.n_modes) if n_x and not discrete else None
+    upd_f = _kernel_function(kernel, "update", n_in, n_x, n_out) if discrete else None
+    assert n_x == 0 or kernel.derivative or discrete, f"{tname}: a kernel with states needs derivative statements"
+    assert not discrete or (kernel.update and not kernel.derivative), \
+        f"{tname}: a sampled block's kernel has update statements (zn<k>) and no derivative"
     rng = np.random.default_rng(11)
     # random points, then the edges: states and inputs exactly at the block's limits, pushed both ways
     edges = [float(v) for k, v in (raw or {}).items() if k in ("lower", "upper") and np.isfinite(v)]
@@ -93,7 +111,11 @@ def test_kernel_computes_what_the_methods_do(tname, raw):
         assert all(isinstance(g, (float, int)) for g in got), f"{tname}: kernel output is not a float: {got}"
         np.testing.assert_allclose(np.asarray(got, float), np.asarray(want, float), rtol=1e-13, atol=1e-13,
                                    err_msg=f"{tname} {raw}: kernel output at t={t}, u={u}, x={xs}")
-        if n_x and info.n_modes:  # with the modes decided here, and with each flipped (a mode held over a step)
+        if discrete:
+            zwant = blk.update(t, x.copy(), u, p)
+            np.testing.assert_allclose(np.asarray(upd_f(t, u, xs), float), np.asarray(zwant, float), rtol=1e-13,
+                                       atol=1e-13, err_msg=f"{tname} {raw}: kernel update at t={t}, u={u}, x={xs}")
+        elif n_x and info.n_modes:  # with the modes decided here, and with each flipped (a mode held over a step)
             decided = [float(v) for v in blk.modes(t, x.copy(), u, p)]
             if kernel.modes:
                 got = _kernel_function(kernel, "modes", n_in, n_x, n_out, info.n_modes)(t, u, xs)
@@ -149,20 +171,18 @@ def test_the_hot_blocks_have_kernels(tname):
 # blocks without a kernel, which keep hand-written methods: type -> why
 NO_KERNEL = {
     "pulse": "a periodic source: floor() of time, outside the form", "chirp": "a sweep: an exponential or a "
-    "power of time, outside the form", "noise": "sampled: its state lives in Z", "from_csv": "a table lookup",
+    "power of time, outside the form", "noise": "sampled: its samples are a hash of the step count "
+    "(noise_samples), outside the form", "from_csv": "a table lookup",
     "math_function": "exp, log, tan, ... may overflow or leave their domain (a float raises where numpy gives "
     "inf or nan)", "rate_limiter": "MAJOR state", "quantizer": "round half to even (np.round), outside the form",
     "backlash": "MAJOR state", "coulomb_friction": "sign() and a threshold "
     "band with its own NaN rules: written by hand", "relay": "MAJOR state", "transport_delay": "MAJOR state "
-    "(a ring buffer)", "unit_delay": "sampled", "zero_order_hold": "sampled", "discrete_transfer_function":
-    "sampled", "discrete_state_space": "sampled", "discrete_integrator": "sampled",
-    "hall_sensor": "a table lookup, quantized", "analog_in": "a hardware "
+    "(a ring buffer)", "hall_sensor": "a table lookup, quantized", "analog_in": "a hardware "
     "twin, sampled", "pwm_out": "a hardware twin, sampled", "digital_out": "a hardware twin, sampled",
     "serial_in": "a hardware twin, sampled", "inport": "structure: no arithmetic", "outport": "structure: a sink",
 }
 # KernelMethods blocks that write output by hand for the parameters their arithmetic leaves out: type -> why
 OWN_OUTPUT = {"product": "a division by a signal (a float raises where numpy gives inf)",
-              "pid": "the sampled form (its state is discrete)",
               "lookup_1d": "pchip, and nearest past 32 points: a segment search", "hall_calibration": "pchip: a segment search"}
 
 
@@ -185,10 +205,10 @@ def test_every_kernel_is_in_the_expression_form(tname, raw):
 
 @pytest.mark.parametrize("tname", [t for t in RUNNABLE if issubclass(REGISTRY[t], KernelMethods)])
 def test_derived_methods_are_not_written_again(tname):
-    """A KernelMethods block's derivative and modes are its arithmetic's; its output too, except where
+    """A KernelMethods block's derivative, modes and update are its arithmetic's; its output too, except where
     the arithmetic leaves the parameters out (OWN_OUTPUT), and then output gives what the derived one does."""
     cls = REGISTRY[tname]
-    for name in ("derivative", "modes", "kernel"):
+    for name in ("derivative", "modes", "update", "kernel"):
         assert getattr(cls, name) is getattr(KernelMethods, name), f"{tname} writes its own {name}"
     if cls.output is not KernelMethods.output:
         assert tname in OWN_OUTPUT, f"{tname} writes its own output: derive it from arithmetic()"
@@ -233,13 +253,16 @@ def test_numpy_rendering_on_arrays_equals_the_float_kernel_point_by_point(tname,
         u[0, -3] = np.nan
     m = rng.integers(0, 2, (n_m, N_POINTS)).astype(float)
     t = 0.37
+    discrete = bool(kernel.update)
     out_f = _kernel_function(kernel, "output", n_in, n_x, n_out)
-    der_f = _kernel_function(kernel, "derivative", n_in, n_x, n_out, n_m) if n_x else None
+    der_f = _kernel_function(kernel, "derivative", n_in, n_x, n_out, n_m) if n_x and not discrete else None
     mod_f = _kernel_function(kernel, "modes", n_in, n_x, n_out, n_m) if kernel.modes else None
+    upd_f = _kernel_function(kernel, "update", n_in, n_x, n_out) if discrete else None
     with np.errstate(invalid="ignore"):
         ys = blk.output(t, x.copy() if n_x else None, tuple(u) if info.feedthrough else None, p)
         ys = ys if isinstance(ys, tuple) else (ys,)
-        dx = blk.derivative(t, x.copy(), tuple(u), p, m if n_m else None) if n_x else None
+        dx = blk.derivative(t, x.copy(), tuple(u), p, m if n_m else None) if der_f else None
+        zs = blk.update(t, x.copy(), tuple(u), p) if discrete else None
         decided = blk.modes(t, x.copy(), tuple(u), p) if mod_f else None
         dx_now = blk.derivative(t, x.copy(), tuple(u), p) if n_m else None
     for k in range(N_POINTS):
@@ -247,7 +270,10 @@ def test_numpy_rendering_on_arrays_equals_the_float_kernel_point_by_point(tname,
         want = out_f(t, uk, xk)
         got = [np.broadcast_to(np.asarray(y, float), (N_POINTS,))[k] for y in ys]
         np.testing.assert_array_equal(got, want, err_msg=f"{tname} {raw}: output at u={uk}, x={xk}")
-        if n_x:
+        if discrete:
+            np.testing.assert_array_equal(np.broadcast_to(zs, (n_x, N_POINTS))[:, k], upd_f(t, uk, xk),
+                                          err_msg=f"{tname} {raw}: update at u={uk}, x={xk}")
+        elif n_x:
             np.testing.assert_array_equal(np.broadcast_to(dx, (n_x, N_POINTS))[:, k], der_f(t, uk, xk, mk),
                                           err_msg=f"{tname} {raw}: derivative at u={uk}, x={xk}, m={mk}")
         if mod_f:
@@ -265,15 +291,17 @@ def _linear_cases():
 
 @pytest.mark.parametrize("tname,raw", _linear_cases())
 def test_linear_kernel_is_its_state_space_form(tname, raw):
-    """A LinearKernel block's float statements compute y = C x + D u and dx = A x + B u of its linearize()."""
+    """A LinearKernel block's float statements compute y = C x + D u and dx = A x + B u of its linearize()
+    (sampled: the update zn = A x + B u of its discrete matrices)."""
     info = instance(tname, raw)
     blk, p = info.block, info.params
     A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in blk.linearize(p)[:4])
     n_in, n_x, n_out = len(info.inputs), info.n_states, len(info.outputs)
     A, B, C = A.reshape(n_x, n_x), B.reshape(n_x, n_in), C.reshape(n_out, n_x)
     kernel = blk.kernel(p)
+    role = "update" if kernel.update else "derivative"  # sampled: the next state A x + B u
     out_f = _kernel_function(kernel, "output", n_in, n_x, n_out)
-    der_f = _kernel_function(kernel, "derivative", n_in, n_x, n_out) if n_x else None
+    der_f = _kernel_function(kernel, role, n_in, n_x, n_out) if n_x else None
     rng = np.random.default_rng(23)
     for _ in range(20):
         u, x = 3.0 * rng.standard_normal(n_in), 2.0 * rng.standard_normal(n_x)
@@ -281,7 +309,7 @@ def test_linear_kernel_is_its_state_space_form(tname, raw):
                                    err_msg=f"{tname} {raw}: kernel output != C x + D u")
         if n_x:
             np.testing.assert_allclose(der_f(0.0, tuple(u), x.tolist()), A @ x + B @ u, rtol=1e-13, atol=1e-12,
-                                       err_msg=f"{tname} {raw}: kernel derivative != A x + B u")
+                                       err_msg=f"{tname} {raw}: kernel {role} != A x + B u")
 
 
 # per-variant values written as LA[k]: (type, two parameter sets that differ in floats only)

@@ -31,7 +31,8 @@ EXTRA = [("hall_calibration", {"extrapolate": True}),
          ("lookup_1d", {"x": [-1.0, 0.0, 2.0], "y": [0.0, 1.0, -1.0], "extrapolate": True}),
          ("lookup_1d", {"x": [-1.0, 0.0, 0.5, 2.0], "y": [0.0, 1.0, 3.0, -1.0], "method": "nearest"}),
          ("pwm_out", {"device": "nano", "pins": [9, 10], "supply": 7.5, "sample_time": 0.001}),
-         ("analog_in", {"device": "nano", "channels": [2], "divisor": 1024, "vref": 3.3, "sample_time": 0.001})]
+         ("analog_in", {"device": "nano", "channels": [2], "divisor": 1024, "vref": 3.3, "sample_time": 0.001}),
+         ("analog_in", {"device": "nano", "channels": [0, 5], "decode": "mid", "sample_time": 0.001})]
 N_POINTS = 25
 MAX_OUT = 8
 
@@ -62,9 +63,13 @@ def _cases():
 
 CASES = _cases()
 # sampled blocks with statements of their own for the chip: output, then the next state (as dx<k>)
-TICK_CASES = [(t, raw) for t, raw in variants(RUNNABLE)
-              if hasattr(instance(t, raw).block, "tick_arithmetic")
-              and instance(t, raw).block.tick_arithmetic(instance(t, raw).params, FLOATS) is not None]
+def _tick(info):
+    """A sampled block's kernel as the chip runs it (its update as dx<k>: the next state), or None."""
+    k = info.block.kernel(info.params, FLOATS) if info.timing is not None and not info.block.hardware else None
+    return k.next_state_as_dx() if k is not None and k.update else None
+
+
+TICK_CASES = [(t, raw) for t, raw in variants(RUNNABLE) if _tick(instance(t, raw)) is not None]
 TICK_CASES += [("pid", {"kp": 2.0, "ki": 30.0, "kd": 0.1, "n": 50.0, "sample_time": 0.01, "lower": -1.0,
                         "upper": 1.0, "anti_windup": "back_calculation", "kb": 4.0}),
                ("pid", {"ki": 30.0, "sample_time": 0.001, "lower": -0.5, "upper": 0.5}),
@@ -93,7 +98,7 @@ def lib():
                              info.n_modes))
     for k, (tname, raw) in enumerate(TICK_CASES):
         info = instance(tname, raw)
-        kernel = info.block.tick_arithmetic(info.params, FLOATS)
+        kernel = _tick(info)
         src.append(_function(k, kernel, len(info.inputs), info.n_states, 0).replace(f"case_{k}(", f"tick_{k}("))
     return load("\n".join(src))
 
@@ -113,7 +118,7 @@ def _expected(info, t, u, x, m):
     b, p = info.block, info.params
     if b.type_name == "analog_in":
         counts = np.asarray(u, float)
-        return (counts if p.unit == "counts" else counts * p.scale), np.zeros(0)
+        return (counts if p.unit == "counts" else b.volts(counts, p)), np.zeros(0)
     if b.type_name == "pwm_out":
         from gflow.blocks.hardware import signed_duty
         d = float(signed_duty(u[0], p.supply, p.bidirectional))
@@ -182,9 +187,9 @@ def test_a_nan_input_gives_what_the_methods_give(lib, k):
 
 @pytest.mark.parametrize("k", range(len(TICK_CASES)), ids=[f"{t}-{i}" for i, (t, _) in enumerate(TICK_CASES)])
 def test_float_c_of_a_sampled_blocks_tick_computes_its_output_and_update(lib, k):
-    """A sampled block's statements for the chip (tick_arithmetic: the sampled pid, limits and anti-windup
-    included) against its output() and update() methods, at random states and inputs; the integrator
-    pushed past the limits so that the clamp and the back-calculation act."""
+    """A sampled block's statements for the chip (its kernel's output and update: the sampled pid, limits and
+    anti-windup included) against its output() and update() methods, at random states and inputs; the
+    integrator pushed past the limits so that the clamp and the back-calculation act."""
     tname, raw = TICK_CASES[k]
     info = instance(tname, raw)
     b, p, n_x = info.block, info.params, info.n_states
