@@ -181,7 +181,7 @@ class _Signals:
             signal.signal(sig, old)
 
 
-class _Session:
+class BoardConnection:
     """The board (and the simulated chip behind it, for `sim`) of one run, opened and closed for sure."""
 
     record_period_s = 1e-4    # `sim`: the harness's pin CSV, a row this often (the panel's long runs take fewer)
@@ -246,7 +246,7 @@ class _Session:
         return problems
 
 
-def _check_board(board: DeployedBoard, image: Image, model) -> str:
+def check_board(board: DeployedBoard, image: Image, model) -> str:
     name, model_id = board.identify()
     if model_id != image.model_id:
         raise BoardError(f"the board runs model {model_id}, not this diagram's {image.model_id} ('{name}')\n"
@@ -286,13 +286,17 @@ def _stream(board: DeployedBoard, rate: float, stop_tick: int, later: list, sign
                 board.request(CMD_SYNC)
                 last_beat = now
             if now - last_row_at > SILENT_ROWS_S:
-                st = board.status()
-                if st.state != "running":
-                    why = "a watchdog reset" if st.watchdog_reset else st.state
-                    return "failed", f"the board stopped at tick {seen} ({why})"
-                return "failed", f"no log row for {SILENT_ROWS_S:g} s though the board is running (tick {st.ticks})"
+                return silent_board(board.status(), seen, SILENT_ROWS_S)
         except BoardError as e:
             return "failed", f"the board stopped answering at t = {max(seen, 0) / rate:.3f} s: {e}"
+
+
+def silent_board(st, tick: int, silent_s: float) -> tuple[str, str]:
+    """(ended, message) of a stream that sent no row for silent_s, from the board's status st."""
+    if st.state != "running":
+        why = "a watchdog reset" if st.watchdog_reset else st.state
+        return "failed", f"the board stopped at tick {tick} ({why})"
+    return "failed", f"no log row for {silent_s:g} s though the board is running (tick {st.ticks})"
 
 
 def run(path: str, *, devices: dict, settings: dict | None = None, sets: dict | None = None,
@@ -313,14 +317,14 @@ def run(path: str, *, devices: dict, settings: dict | None = None, sets: dict | 
     rate = model.rate_hz
     stop_tick = round(checked.settings.stop * rate)
     dec = decimation(rate, len(model.log_names))
-    silence_ms = _silence_ms(cfg)
+    silence_ms = host_silence_ms(cfg)
     rows: list = []
     ended, message, safety, driven, plant = "failed", "", [], False, None
     with tempfile.TemporaryDirectory(prefix="gflow-deployed-") as tmp, _Signals() as signals:
-        session = _Session(cfg.port, image, cfg, quiet=quiet, workdir=Path(tmp))
+        session = BoardConnection(cfg.port, image, cfg, quiet=quiet, workdir=Path(tmp))
         try:
             board = session.open()
-            _check_board(board, image, model)
+            check_board(board, image, model)
             if slots:
                 board.set_params(slots)
             board.start(decimation=dec, silence_ms=silence_ms, on_silent=cfg.on_host_silent)
@@ -350,7 +354,7 @@ def run(path: str, *, devices: dict, settings: dict | None = None, sets: dict | 
     return DeployedRun(result, ended, message, status, lines, safety, driven)
 
 
-def _silence_ms(cfg) -> int:
+def host_silence_ms(cfg) -> int:
     """The board's host-silence timeout in its own milliseconds (0: no watch). The simulated chip's
     time runs `speed` times the wall clock's (sim?speed=0: unbounded, and the chip dies with its
     host anyway: no watch)."""

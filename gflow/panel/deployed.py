@@ -41,9 +41,9 @@ RATE_WINDOW_S = 1.0       # the rows/s on the page: over this much wall-clock ti
 def _connection():
     """gflow.deploy.run's board-and-simulated-chip session, with the harness's pin CSV written less often
     (a panel may run for minutes; each duty change still writes a row, so the last row is the stop's)."""
-    from ..deploy.run import _Session
+    from ..deploy.run import BoardConnection
 
-    class Connection(_Session):
+    class Connection(BoardConnection):
         record_period_s = 0.01
     return Connection
 
@@ -154,7 +154,7 @@ class DeployedSession(Session):
     def _run(self, model, slots: dict, rebuilt: bool) -> None:
         from ..deploy.board import BoardError
         from ..deploy.image import build
-        from ..deploy.run import _check_board, _silence_ms
+        from ..deploy.run import check_board, host_silence_ms
         ended, message, safety, driven = "failed", "", [], False
         with tempfile.TemporaryDirectory(prefix="gflow-panel-deployed-") as tmp:
             conn = None
@@ -165,11 +165,11 @@ class DeployedSession(Session):
                 self.message = f"loading image {image.model_id} ({how}) on '{self.device_name}' ({self.cfg.port})"
                 conn = _connection()(self.cfg.port, image, self.cfg, quiet=True, workdir=Path(tmp))
                 board = conn.open()
-                _check_board(board, image, model)
+                check_board(board, image, model)
                 if slots:
                     board.set_params(slots)
                 self._on_board = {**_base(model), **slots}
-                start = dict(decimation=self.decimation, silence_ms=_silence_ms(self.cfg),
+                start = dict(decimation=self.decimation, silence_ms=host_silence_ms(self.cfg),
                              on_silent=self.cfg.on_host_silent)
                 if self._stop_requested:       # stop pressed while the image was built or loaded
                     raise _StoppedEarly
@@ -212,7 +212,7 @@ class DeployedSession(Session):
     def _loop(self, board, start: dict) -> tuple[str, str]:
         """Stream rows, write knob changes, repeat, watch; (ended, message) when stopped or failed."""
         from ..deploy.board import CMD_SYNC, BoardError
-        from ..deploy.run import HEARTBEAT_S
+        from ..deploy.run import HEARTBEAT_S, silent_board
         stop_tick = round(self.settings["stop"] * self.rate)
         repeat_tick = round(self.repeat * self.rate) if self.repeat else None
         last = -1
@@ -249,11 +249,7 @@ class DeployedSession(Session):
                     board.request(CMD_SYNC)
                     last_beat = now
                 if now - last_row_at > SILENT_ROWS_S:
-                    st = self._status(board)
-                    if st.state != "running":
-                        why = "a watchdog reset" if st.watchdog_reset else st.state
-                        return "failed", f"the board stopped at tick {last} ({why})"
-                    return "failed", f"no log row for {SILENT_ROWS_S:g} s though the board is running"
+                    return silent_board(self._status(board), last, SILENT_ROWS_S)
             except BoardError as e:
                 return "failed", f"the board stopped answering at t = {max(last, 0) / self.rate:.3f} s: {e}"
 
