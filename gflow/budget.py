@@ -122,8 +122,19 @@ class StepGuard:
     the estimate is a lower bound, and a stiff or chattering system takes far more. The run
     ends with E150 and keeps what it logged; force lets it go on."""
 
+    GUARD_STEPS = 1 << 16   # at most this many steps between two checks with no progress to report
+
     def __init__(self, progress=None, *, force: bool = False):
         self.progress, self.force = progress, force
+
+    @property
+    def every(self) -> int | None:
+        """How often it needs calling, in accepted steps (None: as often as the loop reports progress);
+        a loop that runs its steps in C returns to Python this often (gflow.native.segment). Alone,
+        a 64th of the limit: a run stops within 2 % past it."""
+        if self.progress is not None:
+            return None
+        return max(1, min(self.GUARD_STEPS, MAX_STEPS // 64))
 
     def __call__(self, t, stats):
         n = stats.steps + stats.rejected

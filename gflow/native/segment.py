@@ -246,7 +246,8 @@ class NativeLoop:
         guard = min(t_end - tol, next_bp - tol, next_hit - self.margin)
         progress = sim.progress
         # back to Python every so many steps, so that a Ctrl-C ends even a run without progress reports
-        left = (self.every - stats.steps % self.every) if progress is not None else CHUNK_STEPS
+        every = getattr(progress, "every", None) or self.every   # a StepGuard alone asks for fewer calls
+        left = (every - stats.steps % every) if progress is not None else CHUNK_STEPS
         ctl = control.h if self.adaptive else control.j
         # S_FIELDS' first ones: T, T_EV, GUARD, NEXT_BP, H, J, LOG_K, LOG_NEXT, N_ROWS, CAP, PROGRESS_LEFT
         _S_IN.pack_into(self.S_bytes, 0, t, t_ev, guard, next_bp, ctl, ctl, log.k, log.next_t, 0.0, self.cap, left)
