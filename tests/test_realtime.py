@@ -468,3 +468,29 @@ def test_a_run_with_hardware_in_it_refuses_another_pace():
         _paced(2.0, devices=[FakeDevice()])
     with pytest.raises(ValueError, match="> 0"):
         _paced(0.0)
+
+
+def test_a_tick_that_fails_after_logging_still_gives_every_row_its_time_and_csv_line(tmp_path, slow_block,
+                                                                                     monkeypatch):
+    # an overrun tick logs its row without I/O and integrates on to the next tick still ahead; when
+    # that integration raises, the row still gets its t_actual (NaN) and reaches the CSV
+    from gflow.errors import SimulationError
+    advance = Simulation.advance_to
+    calls = []
+
+    def advance_or_fail(self, t_end):
+        calls.append(t_end)
+        if len(calls) == 3:
+            time.sleep(3 * TICK)        # this tick's work ends after the next deadline: an overrun
+        if len(calls) == 4:
+            raise SimulationError("the integration failed here", t=t_end)
+        return advance(self, t_end)
+
+    monkeypatch.setattr(Simulation, "advance_to", advance_or_fail)
+    out = str(tmp_path / "log.csv")
+    rt = runner(paced(tmp_path), [FakeDevice()], out=out).run()
+    assert rt.ended == "failed" and rt.ticks.overruns == 1
+    n = len(rt.result.t)
+    assert n >= 1 and len(rt.result.extra["t_actual"]) == n
+    assert math.isnan(rt.result.extra["t_actual"][-1])          # logged, its exchange never came
+    assert len(read_run(out).t) == n                             # and it is in the CSV too

@@ -277,7 +277,13 @@ class RealtimeRun:
                 gc.enable()
             sys.setswitchinterval(switch_was)
             status.close()
+            late_error = None
+            try:  # rows a tick logged before it failed, without its exchange's time: NaN, and into the CSV
+                self._take_rows(None, math.nan)
+            except LogWriteError as e:
+                late_error = e
             safety = self._leave_safe(signals)
+            self.log_error = self.log_error or late_error
         sim.stats.wall_s = self.wall_s
         if signals.request and ended == "done":
             ended = signals.request
