@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from .block import BlockInfo, Params
+from .budget import StepGuard
 from .check import CheckedDiagram
 from .compile import CompiledSystem, compile_plan
 from .errors import GflowError
@@ -172,8 +173,9 @@ def _with_infos(checked: CheckedDiagram, infos: dict[int, BlockInfo]) -> Checked
 
 
 def run_alone(checked: CheckedDiagram, pv: Prepared, settings: SimSettings, progress=None,
-              backend: str | None = None) -> Outcome:
-    """One variant compiled and run by itself: the reference a batch must agree with."""
+              backend: str | None = None, force: bool = False) -> Outcome:
+    """One variant compiled and run by itself: the reference a batch must agree with (past the step
+    limit it stops with E150, as a single run does, unless force)."""
     if pv.error:
         return Outcome(pv.index, error=pv.error)
     try:
@@ -181,7 +183,7 @@ def run_alone(checked: CheckedDiagram, pv: Prepared, settings: SimSettings, prog
     except GflowError as e:
         return Outcome(pv.index, error=str(e))
     _watch(system, settings, progress)
-    res = simulate(system, settings, backend=backend)
+    res = simulate(system, settings, backend=backend, progress=StepGuard(force=force))
     if res.interrupted:
         raise KeyboardInterrupt
     return Outcome(pv.index, res, str(res.error) if res.error is not None else "")
@@ -326,11 +328,12 @@ def variant_result(res: Result, k: int, ndims: list[int]) -> Result:
 
 def run_group(checked: CheckedDiagram, group: list[Prepared], settings: SimSettings, *,
               batch: bool = True, progress=None, emit=None,
-              backend: str | None = None) -> tuple[list[Outcome], GroupReport]:
+              backend: str | None = None, force: bool = False) -> tuple[list[Outcome], GroupReport]:
     """Run variants of one structure: as one batch when it agrees with its variants alone, else one by one.
 
     emit(outcome), if given, hears each outcome as soon as it is final; backend: the loop's, as
-    gflow.simulate.simulate's (None: $GFLOW_BACKEND, else auto: C where the batch has a C form).
+    gflow.simulate.simulate's (None: $GFLOW_BACKEND, else auto: C where the batch has a C form);
+    a run past the step limit stops with E150 (gflow.budget.StepGuard) unless force.
     """
     emit = emit or (lambda o: None)
     why = "" if batch else "batching off"
@@ -342,7 +345,7 @@ def run_group(checked: CheckedDiagram, group: list[Prepared], settings: SimSetti
             why = f"it cannot be planned: {e}"
         if not why:
             _watch(system, settings, progress)
-            res = simulate(system, settings, batch=len(group), backend=backend)
+            res = simulate(system, settings, batch=len(group), backend=backend, progress=StepGuard(force=force))
             if res.interrupted:
                 raise KeyboardInterrupt
             if res.error is None:
@@ -352,7 +355,7 @@ def run_group(checked: CheckedDiagram, group: list[Prepared], settings: SimSetti
                 for o in outcomes:
                     emit(o)
                 for k in sorted(failed):
-                    outcomes.append(run_alone(checked, group[k], settings, backend=backend))
+                    outcomes.append(run_alone(checked, group[k], settings, backend=backend, force=force))
                     emit(outcomes[-1])
                 return outcomes, GroupReport(len(group), True, backend=res.stats.backend)
             why = f"the batch stopped: {res.error}"
@@ -362,7 +365,7 @@ def run_group(checked: CheckedDiagram, group: list[Prepared], settings: SimSetti
     outcomes = []
     for k, pv in enumerate(group):
         outcomes.append(run_alone(checked, pv, settings, None if progress is None else
-                                  (lambda f, k=k: progress((k + f) / n)), backend=backend))
+                                  (lambda f, k=k: progress((k + f) / n)), backend=backend, force=force))
         emit(outcomes[-1])
     ran = next((o.result.stats.backend for o in outcomes if o.result is not None and o.result.stats), "")
     return outcomes, GroupReport(n, False, why, backend=ran)
@@ -370,8 +373,9 @@ def run_group(checked: CheckedDiagram, group: list[Prepared], settings: SimSetti
 
 def run_variants(checked: CheckedDiagram, targets: list[Target], variants: list[tuple[int, dict]],
                  settings: SimSettings, *, batch: bool = True, progress=None,
-                 emit=None, backend: str | None = None) -> tuple[list[Outcome], list[GroupReport]]:
-    """Prepare, group and run variants (index, {key: value}); outcomes in the order given.
+                 emit=None, backend: str | None = None, force: bool = False) -> tuple[list[Outcome], list[GroupReport]]:
+    """Prepare, group and run variants (index, {key: value}); outcomes in the order given; a run
+    past the step limit stops with E150 (its outcome an error) unless force.
 
     progress(f), if given, hears the fraction f of these variants done (by simulated time);
     emit(outcome) each outcome as soon as it is final (so a Ctrl-C loses only runs in progress).
@@ -393,7 +397,8 @@ def run_variants(checked: CheckedDiagram, targets: list[Target], variants: list[
     for group in groups.values():
         sub = None if progress is None else \
             (lambda f, d=done, n=len(group): progress((d + f * n) / len(variants)))
-        outs, rep = run_group(checked, group, settings, batch=batch, progress=sub, emit=emit, backend=backend)
+        outs, rep = run_group(checked, group, settings, batch=batch, progress=sub, emit=emit, backend=backend,
+                              force=force)
         done += len(group)
         reports.append(rep)
         for o in outs:

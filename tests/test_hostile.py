@@ -377,3 +377,14 @@ def test_thousands_of_mistakes_print_the_first_hundred_and_count_the_rest(tmp_pa
     with pytest.raises(DiagramError) as e:                 # the API's error: all of them, its text capped
         gflow.load(str(path))
     assert len(e.value.errors) == SHOWN_LIMIT + 150 and str(e.value).count("error[E106]") == SHOWN_LIMIT
+
+
+def test_a_sweeps_run_past_the_step_limit_fails_its_row_and_force_lets_it_go_on(monkeypatch):
+    from gflow import sweep as sw
+    monkeypatch.setattr(budget, "MAX_STEPS", 5000)
+    settings = {"stop": 0.2, "rtol": 1e-12, "atol": 1e-14}            # ~50,000 steps, estimated far fewer
+    res = sw.sweep(MAGLEV_PID, grid={"pid.kp": [5.0, 7.0]}, metrics=["beam.y"], settings=settings)
+    assert [r["status"] for r in res.rows] == ["failed", "failed"]
+    assert all("E150" in r["error"] and "--force" in r["error"] for r in res.rows)
+    res = sw.sweep(MAGLEV_PID, grid={"pid.kp": [5.0, 7.0]}, metrics=["beam.y"], settings=settings, force=True)
+    assert [r["status"] for r in res.rows] == ["ok", "ok"]

@@ -151,7 +151,7 @@ def sweep(path: str, *, grid=None, random=None, samples: int | None = None, seed
 
     seed = _sweep_seed(random_specs, seed, resume, out)
     variants = generate_variants(grid_specs, random_specs, samples, seed)
-    job = Job(checked, targets, checked.settings, mspec, params, seed, batch)
+    job = Job(checked, targets, checked.settings, mspec, params, seed, batch, force)
     columns = sweep_header(params, mspec.columns(), seed is not None)
     done = prepare_out(out, columns, resume, overwrite, variants, params) if out else {}
     pending = [(i, v) for i, v in enumerate(variants) if i not in done]

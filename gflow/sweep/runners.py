@@ -25,6 +25,7 @@ class Job:
     params: list[str]
     seed: int | None
     batch: bool = True
+    force: bool = False      # runs past the step limit go on (--force)
 
     def row(self, outcome, values: dict) -> dict:
         row: dict[str, Any] = {"variant": outcome.index}
@@ -52,7 +53,7 @@ def run_chunk(job: Job, chunk: list[tuple[int, dict]], progress: Callable[[float
     values = dict(chunk)
     on_outcome = None if emit is None else (lambda o: emit(job.row(o, values[o.index])))
     outcomes, reports = run_variants(job.checked, job.targets, chunk, job.settings, batch=job.batch,
-                                     progress=progress, emit=on_outcome)
+                                     progress=progress, emit=on_outcome, force=job.force)
     return [job.row(o, v) for o, (_, v) in zip(outcomes, chunk)], reports
 
 
