@@ -205,12 +205,31 @@ class BoardConnection:
             port, boot = self.sim.port, 0.0
         else:
             port = url
-            if "://" not in url:
-                import io
-                flash(self.image, url, out=err or io.StringIO())
             boot = self.cfg.boot_wait_s if self.cfg.boot_wait_s is not None else (0.0 if "://" in url else 2.0)
-        self.board = DeployedBoard.open(port, boot_wait_s=boot, timeout_s=self.cfg.timeout_s or 0.5)
+            if "://" not in url:
+                self.board = self._running_this_model(port, boot)
+                if self.board is None:
+                    import io
+                    flash(self.image, url, out=err or io.StringIO())
+                elif err is not None:
+                    print(f"the board on {url} already runs model {self.image.model_id}: not flashed", file=err)
+        if self.board is None:
+            self.board = DeployedBoard.open(port, boot_wait_s=boot, timeout_s=self.cfg.timeout_s or 0.5)
         return self.board
+
+    def _running_this_model(self, port: str, boot: float) -> DeployedBoard | None:
+        """The board on port, opened, when it already runs this image's model (nothing to flash); else None."""
+        try:
+            board = DeployedBoard.open(port, boot_wait_s=boot, timeout_s=self.cfg.timeout_s or 0.5, retries=1)
+        except (BoardError, OSError):
+            return None  # not a deployed image that answers (stock LINX, another rate, nothing): flash it
+        try:
+            if board.identify()[1] == self.image.model_id:
+                return board
+        except (BoardError, OSError):
+            pass
+        board.close(stop=False)
+        return None
 
     def plant_trace(self, ticks: list[int]):
         """For `sim`: the simulated beam's deflection (mm, unquantized) at the due time of each of
@@ -383,6 +402,10 @@ def _sim_lines(lines: list[str], rate: float) -> list[str]:
             f = dict(kv.split("=") for kv in line.split()[1:])
             out.append(f"  simulated chip: tick min {int(f['min']):,} / mean {float(f['mean']):,.0f} / max "
                        f"{int(f['max']):,} cycles of {16e6 / rate:,.0f} over {int(f['n']):,} ticks")
+        elif line.startswith("WRITES"):
+            f = dict(kv.split("=") for kv in line.split()[1:])
+            out.append(f"  simulated chip: duties written min {int(f['min']):,} / mean {float(f['mean']):,.0f} / max "
+                       f"{int(f['max']):,} cycles after the tick is due")
         elif line.startswith("RESET"):
             out.append(f"  simulated chip: {line}")
     return out

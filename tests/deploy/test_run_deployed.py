@@ -316,3 +316,20 @@ def test_the_device_entry_says_what_a_silent_host_means(tmp_path, entry, text):
     (tmp_path / "d.yaml").write_text(source)
     proc = gflow_cli("check", str(tmp_path / "d.yaml"), "--target", "hardware")
     assert proc.returncode == 2 and text in proc.stderr and "d.yaml:" in proc.stderr
+
+
+@pytest.mark.avr
+def test_a_board_on_a_port_that_already_runs_the_model_is_not_flashed_again(tmp_path):
+    ds.require_avr()
+    from gflow.deploy.emit import deploy
+    from gflow.deploy.image import build
+    model = deploy(DIAGRAM)
+    image = build(model.header, model.c_source)
+    out, pwm = tmp_path / "d.csv", tmp_path / "pwm.csv"
+    with ds.simnano.SimulatedNano(elf=image.elf, beam=True, pwm_csv=pwm, speed=1) as sim:   # a port path: a pty
+        proc = gflow_cli("run", DIAGRAM, "--target", "deployed", "--device", f"nano={sim.port}", "--stop", "0.3",
+                         "--out", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "avrdude" not in proc.stderr and f"already runs model {image.model_id}: not flashed" in proc.stderr
+    assert "every output set to 0" in proc.stdout and len(read_log(out)["t"]) >= 0.95 * 301
+    assert set(ds.last_duties(pwm).values()) == {0}
