@@ -15,7 +15,10 @@ def register(sub) -> None:
     p.add_argument("diagrams", nargs="+", metavar="DIAGRAM")
     add_setting_options(p)
     add_set_option(p)
-    add_target_options(p)
+    add_target_options(p, ("simulation", "hardware", "deployed"),
+                       "simulation (default); hardware: blocks with a 'hardware:' entry use it; deployed: that "
+                       "variant as the chip would run it (gflow run --target deployed): its emit's refusals, "
+                       "what is discretized, the tick's cycle estimate; with --code, the model's C")
     add_force_option(p)
     p.add_argument("--plan", action="store_true", help="also print the execution plan")
     p.add_argument("--all", action="store_true",
@@ -39,9 +42,10 @@ def run(args) -> int:
     status = 0
     for path in args.diagrams:
         sink = DiagnosticSink()
-        diagram, checked, plan = api.check(path, target=args.target, settings=settings_from(args), set=sets,
+        target = "hardware" if args.target == "deployed" else args.target  # the chip runs the hardware variant
+        diagram, checked, plan = api.check(path, target=target, settings=settings_from(args), set=sets,
                                            sink=sink)
-        if args.target == "hardware":
+        if target == "hardware":
             from ..hardware_check import check_hardware  # swaps' ports, devices, pins; the blocks are checked above
             check_hardware(checked, sink, device_overrides=dict(
                 d.split("=", 1) for d in args.devices if "=" in d), diagram=diagram)
@@ -50,15 +54,27 @@ def run(args) -> int:
             check_panel(diagram, checked, sink)
         if plan is not None and not sink.has_errors and args.target == "simulation":  # what a run refuses
             sink.extend(work_diagnostics(plan, checked.settings, force=args.force))
+        model = None
+        if plan is not None and not sink.has_errors and args.target == "deployed":  # what the emit refuses
+            from ..deploy.emit import emit
+            from ..errors import DiagramError
+            try:
+                model = emit(checked, plan, source=path, sets=sets)
+            except DiagramError as e:
+                sink.extend(e.diagnostics)
         if sink.items:
             print(format_diagnostics(sink.items, limit=None if args.all else SHOWN_LIMIT), file=sys.stderr)
         if sink.has_errors:
             status = 2
             continue
         print(f"{path}: ok ({plan.sizes()}, solver {checked.settings.solver})")
+        if model is not None:
+            print("\n".join(f"  {line}" for line in model.summary))
         if args.plan:
             print(plan.describe())
-        if args.code:
+        if args.code and model is not None:
+            print(f"/* --- model.h --- */\n{model.header}\n/* --- model.c --- */\n{model.c_source}")
+        elif args.code:
             from ..compile import compile_plan
             system = compile_plan(plan)
             if args.backend == "c":
