@@ -11,6 +11,8 @@
  *                                   marked ticks (gflow_deployed: GPIOR0 = 1 as a tick
  *                                   begins, 2 at its end, 0 for no tick); cycles from the
  *                                   Timer2 compare match that made the tick due to its end
+ *   WRITES n=... min=... mean=... max=...   after TICKS, when the firmware marked its duties'
+ *                                   write in a tick (GPIOR0 = 3): cycles from the due time
  *   EXIT <reason> sim_s=... wall_s=... max_lag_ms=... reanchors=...   last line
  * stdin accepts commands, one a line:
  *   adc <channel> <volts>           set a constant voltage on A<channel>
@@ -164,6 +166,10 @@ typedef struct {
   int wdrf_seen;
   avr_cycle_count_t marked_min, marked_max, entry_max;
   double marked_sum;
+  /* GPIOR0 = 3 within a marked tick: its duties written (cycles from the tick's due time) */
+  unsigned long written;
+  avr_cycle_count_t written_min, written_max;
+  double written_sum;
 } harness_t;
 
 static harness_t H;
@@ -404,6 +410,15 @@ static int mark_depth = 0;
 static void on_gpior0(struct avr_t* avr, avr_io_addr_t addr, uint8_t v, void* param) {
   (void)param;
   avr->data[addr] = v;
+  if (v == 3) { /* the duties written: the tick goes on */
+    if (mark_depth == 0 || mark_depth > MARK_DEPTH) return;
+    avr_cycle_count_t w = avr->cycle - mark_due[mark_depth - 1];
+    if (H.written == 0 || w < H.written_min) H.written_min = w;
+    if (w > H.written_max) H.written_max = w;
+    H.written_sum += (double)w;
+    ++H.written;
+    return;
+  }
   if (v == 1) {
     if (mark_depth < MARK_DEPTH) {
       mark_due[mark_depth] = H.tick_due;
@@ -741,6 +756,10 @@ int main(int argc, char** argv) {
     fprintf(H.ctl, "TICKS n=%lu min=%llu mean=%.1f max=%llu entry_max=%llu\n", H.marked,
             (unsigned long long)H.marked_min, H.marked_sum / (double)H.marked,
             (unsigned long long)H.marked_max, (unsigned long long)H.entry_max);
+  if (H.written > 0)
+    fprintf(H.ctl, "WRITES n=%lu min=%llu mean=%.1f max=%llu\n", H.written,
+            (unsigned long long)H.written_min, H.written_sum / (double)H.written,
+            (unsigned long long)H.written_max);
   fprintf(H.ctl, "EXIT %s sim_s=%.6f wall_s=%.6f max_lag_ms=%.3f reanchors=%u\n", reason, sim_s,
           wall_now_s(), H.max_lag_s * 1e3, H.reanchors);
   fflush(H.ctl);

@@ -34,7 +34,7 @@ FIRMWARE = {"interrupt": 150, "adc_channel": 60, "pwm_pin": 100, "log_value": 12
 LIBM_FLASH = {"add": 420, "mul": 300, "div": 320, "cmp": 110, "floor": 160, "sin": 900, "cos": 900,
               "convert": 260}
 FLASH_PER_OP = 22   # bytes: loading two floats into registers, the call, storing the result
-FLASH_FIXED = 400   # gf_reset, gf_tick's frame, the tables' loops
+FLASH_FIXED = 400   # gf_reset, gf_output's and gf_update's frames (gf_tick: two calls), the tables' loops
 RAM_FIXED = 8       # the tick count and padding
 STACK_PER_LOCAL = 4
 

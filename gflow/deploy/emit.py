@@ -3,10 +3,13 @@
 `deploy(path)` checks the diagram with its `hardware:` swaps applied (as --target hardware),
 makes every block a Part (gflow.deploy.parts: its kernel statements, continuous blocks
 discretized at the tick), orders them, renders every statement with gflow.codegen.c on float
-and writes one gf_tick (docs: notes/s6/cinterface.md part 4): the sources' time t = k / rate
-from the tick count, the ADC counts in (analog_in's statements turn them into volts), every
-block's outputs in dependency order, the PWM duties out (pwm_out's statements), the logged
-signals into gf_log, then every state to its next value. Every parameter-dependent number is a
+and writes a tick in two functions (docs: notes/s6/cinterface.md part 4; gf_tick is the two in a
+row), as generated controller code splits it so that the duties go out before the states move:
+gf_output, the sources' time t = k / rate from the tick count, the ADC counts in (analog_in's
+statements turn them into volts), every block's outputs in dependency order, the PWM duties
+out (pwm_out's statements), the logged signals into gf_log; gf_update, every state to its next
+value (the blocks' next-state statements, which may read the outputs' temporaries and signals:
+those are static, not locals) and the tick count. Every parameter-dependent number is a
 slot of gf_param (gflow.deploy.slots), so `retune` re-writes the statements with new values and
 returns the slots to write, no rebuild. A block with no C form, a block at another rate, an
 algebraic loop the discretization made, or a tick that does not fit its period (the estimate of
@@ -89,7 +92,7 @@ class DeployedModel:
 
 
 def _names(part: Part, sig, x_at: int, adc_at: int, pwm_at: int) -> dict[str, str]:
-    """Part's kernel names -> the C locals of gf_tick."""
+    """Part's kernel names -> the C names of gf_output / gf_update."""
     names = {f"w{k}": f"w{part.atom}_{k}" for k in range(16)}
     if part.adc:
         names.update({f"u{k}": f"((float)adc[{adc_at + k}])" for k in range(len(part.adc))})
@@ -233,14 +236,13 @@ def _render(checked, parts: dict[int, Part], seq: list[int], rate: float, slots:
             updates += [f"  gf_x[{x_at[i] + k}] = n{x_at[i] + k};" for k in range(p.n_x)]
             x0 += p.x0
     logs = [f"  gf_log[{k}] = {sig(*sig_of[n])};" for k, n in enumerate(log)]
-    body = outputs + logs + updates
-    tables, body = _hoist(body)
-    local = sorted({m for line in body for m in _LOCAL.findall(line)}, key=lambda s: (s[0], len(s), s))
+    tables, body = _hoist(outputs + logs + updates)
+    out_body, upd_body = body[:len(outputs) + len(logs)], body[len(outputs) + len(logs):]
+    used = [{m for line in b for m in _LOCAL.findall(line)} for b in (out_body, upd_body)]
+    shared = _sorted(used[0] & used[1])  # the output's values the update reads: static storage
     uses_t = any(re.search(r"\bt\b", line) for line in body)
-    head = ([f"  const float t = (float)gf_k / {c_renderer.literal(rate, 'float')};"] if uses_t else [])
-    head += [f"  float {', '.join(local[k:k + 10])};" for k in range(0, len(local), 10)]
-    text = "\n".join(body)
-    head += [f"  (void){v};" for v in local if len(re.findall(rf"\b{v}\b", text)) == 1]  # set, never read
+    out_head, upd_head = (_head(b, u - set(shared), rate) for b, u in zip((out_body, upd_body), used))
+    local = _sorted(used[0] | used[1])
     all_lines = [ln for i in seq for ln in parts[i].kernel.output + parts[i].kernel.derivative]
     extra = Counter(convert=len(adc) + len(pins) + (2 if uses_t else 0), div=1 if uses_t else 0,
                     store=len(log) + n_x)
@@ -255,9 +257,24 @@ def _render(checked, parts: dict[int, Part], seq: list[int], rate: float, slots:
                    "(the model alone)")
     name = getattr(checked.diagram, "name", None) or "diagram"
     header = _header(name, rate, len(adc), len(pins), len(slots), len(log))
-    c_source = _source(name, rate, adc, pins, slots, log, x0, tables, head, body, summary)
+    c_source = _source(name, rate, adc, pins, slots, log, x0, tables, shared, (out_head, out_body),
+                       (upd_head, upd_body), summary)
     return DeployedModel(c_source, header, rate, tuple(adc), tuple(pins), log, slots, summary, est, statements,
                          method=method, adc_offsets=tuple(offsets))
+
+
+def _sorted(names) -> list[str]:
+    return sorted(names, key=lambda s: (s[0], len(s), s))
+
+
+def _head(body: list[str], local: set[str], rate: float) -> list[str]:
+    """A function's declarations: t from the tick count where its statements read it, its locals."""
+    names = _sorted(local)
+    head = ([f"  const float t = (float)gf_k / {c_renderer.literal(rate, 'float')};"]
+            if any(re.search(r"\bt\b", line) for line in body) else [])
+    head += [f"  float {', '.join(names[k:k + 10])};" for k in range(0, len(names), 10)]
+    text = "\n".join(body)
+    return head + [f"  (void){v};" for v in names if len(re.findall(rf"\b{v}\b", text)) == 1]  # set, never read
 
 
 def _dim(n: int) -> int:
@@ -286,17 +303,26 @@ extern const uint8_t gf_pwm_pins[{_dim(n_pwm)}];      /* Arduino pin numbers */
 extern float gf_param[{_dim(n_param)}];  /* from the diagram; the host may overwrite between ticks */
 extern float gf_log[{_dim(n_log)}];      /* the logged signals after the last tick */
 void gf_reset(void);                /* every state to its initial value, tick count 0 */
-void gf_tick(const GF_ADC_T adc[{_dim(n_adc)}], GF_PWM_T pwm[{_dim(n_pwm)}]);  /* one tick, t = k / GF_RATE_HZ */
+/* A tick, t = k / GF_RATE_HZ, in two parts (as generated controller code splits it): gf_output
+ * computes every block's output from this tick's ADC counts and the states, the PWM duties (pwm)
+ * and gf_log; write the duties to the pins, then call gf_update, which moves every state to its
+ * next value and the tick count k to k + 1. Nothing but the parameters may change between them. */
+void gf_output(const GF_ADC_T adc[{_dim(n_adc)}], GF_PWM_T pwm[{_dim(n_pwm)}]);
+void gf_update(void);
+void gf_tick(const GF_ADC_T adc[{_dim(n_adc)}], GF_PWM_T pwm[{_dim(n_pwm)}]);  /* gf_output, then gf_update */
 #endif
 """
 
 
-def _source(name, rate, adc, pins, slots, log, x0, tables, head, body, summary) -> str:
+def _source(name, rate, adc, pins, slots, log, x0, tables, shared, output, update, summary) -> str:
     lit = [c_renderer.literal(s.value, "float") for s in slots] or ["0.0f"]
     params = "\n".join(f"  {v},  /* {k}: {s.block}.{s.what} */" for k, (v, s) in enumerate(zip(lit, slots))) \
         or "  0.0f"
     x0_text = ", ".join(c_renderer.literal(v, "float") for v in x0) or "0.0f"
     logs = "\n".join(f" *   gf_log[{k}] = {n}" for k, n in enumerate(log))
+    statics = "\n".join(["/* the outputs' values the state update reads (gf_output writes them, gf_update reads them) */"]
+                        + [f"static float {', '.join(shared[k:k + 10])};" for k in range(0, len(shared), 10)]) \
+        if shared else ""
     said = "\n".join(f" *   {s}" for s in summary)
     return f"""/* model.c: the deployed model of '{name}' at {dz.rate_text(rate)}, generated by gflow from the
  * blocks' kernel statements (gflow/deploy/emit.py). Do not edit.
@@ -317,6 +343,7 @@ static const float gf_x0[{_dim(len(x0))}] = {{{x0_text}}};
 static float gf_x[{_dim(len(x0))}];
 static uint32_t gf_k;
 {chr(10).join(tables)}
+{statics}
 
 void gf_reset(void) {{
   for (int i = 0; i < {len(x0)}; ++i) gf_x[i] = gf_x0[i];
@@ -324,12 +351,20 @@ void gf_reset(void) {{
   gf_k = 0;
 }}
 
-void gf_tick(const GF_ADC_T adc[{_dim(len(adc))}], GF_PWM_T pwm[{_dim(len(pins))}]) {{
+void gf_output(const GF_ADC_T adc[{_dim(len(adc))}], GF_PWM_T pwm[{_dim(len(pins))}]) {{
   (void)adc;
   (void)pwm;
-{chr(10).join(head)}
-{chr(10).join(body)}
+{chr(10).join(output[0] + output[1])}
+}}
+
+void gf_update(void) {{
+{chr(10).join(update[0] + update[1])}
   ++gf_k;
+}}
+
+void gf_tick(const GF_ADC_T adc[{_dim(len(adc))}], GF_PWM_T pwm[{_dim(len(pins))}]) {{
+  gf_output(adc, pwm);
+  gf_update();
 }}
 """
 

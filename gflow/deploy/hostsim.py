@@ -13,12 +13,16 @@ the model compiled with GF_ADC_T float; it decodes the volts exactly).
 
 Timing: by default the beam is read at the tick and the duty acts from it (the sampled loop of
 the textbook). SIMULATED_CHIP is the timing of gflow's firmware on the simulated chip: the
-conversion starts 141 us (1664 + 600 cycles) before the tick, the duty acts some 450 us
-into it (the tick's cycles and the simulator's own lags; fitted to the chip's logs on the
-harness's 100 us and on a 10 us beam step): with it the logged samples of a 1 kHz maglev run
-(decode: mid) equal the chip's in 74 to 100 % of the ticks, the rest one ADC count off where a
-count changes a tick earlier or later (the tick's phase against the harness's grid, and the
-host's frames' interrupts, differ from run to run).
+conversion starts 141 us (1664 + 600 cycles) before the tick, and the firmware writes the duties
+as soon as gf_output returns them (before gf_update and the stream's row), 6,280 cycles after
+the tick is due on average (the harness's WRITES line, over 2,000 ticks of the maglev loop: min
+5,818, max about 7,400 with the interrupts that land in it): latency_s 393 us. On the harness's
+100 us grid the duty acts from the first grid point after it (here 400 us; on the chip the grid's
+phase against the tick differs from run to run, so there it acts 393 to 493 us after the tick):
+with it the logged samples of a 1 kHz maglev run (decode: mid) equal the chip's in 90 to 98 % of
+the ticks of the first second, 70 to 74 % of two seconds (the settled loop dithers between two
+counts), the rest one ADC count off where a count changes a tick earlier or later (the tick's
+phase against the harness's grid, and the host's frames' interrupts).
 
 The result is the logged signals at t = k / rate, sample by sample comparable with the
 simulated chip's (gflow run --target deployed --device nano=sim).
@@ -41,7 +45,7 @@ CAL_MM = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0)
 CAL_V = (0.93, 0.976, 1.4, 1.9, 2.2, 2.33, 2.38, 2.43, 2.45, 2.46, 2.48, 2.49, 2.51)
 ADCS = ("simavr", "ideal")
 HARNESS_STEP_S = 1e-4  # the harness's beam step (firmware/sim/harness.c TICK_US_DEFAULT)
-SIMULATED_CHIP = {"adc_lead_s": 1.4e-4, "latency_s": 4.5e-4}  # gflow_deployed on simavr (see above)
+SIMULATED_CHIP = {"adc_lead_s": 1.4e-4, "latency_s": 6280 / 16e6}  # gflow_deployed on simavr (see above)
 
 
 @dataclass(frozen=True)
@@ -86,8 +90,9 @@ class HostModel:
         self.adc_t = ctypes.c_float if adc == "ideal" else ctypes.c_uint16
         self.adc_buf = (self.adc_t * n_adc)()
         self.pwm_buf = (ctypes.c_uint8 * n_pwm)()
-        self.lib.gf_tick.argtypes = [ctypes.POINTER(self.adc_t), ctypes.POINTER(ctypes.c_uint8)]
-        self.lib.gf_tick.restype = None
+        self.lib.gf_output.argtypes = [ctypes.POINTER(self.adc_t), ctypes.POINTER(ctypes.c_uint8)]
+        self.lib.gf_output.restype = self.lib.gf_update.restype = None
+        self.lib.gf_update.argtypes = []
         self.param = (ctypes.c_float * max(len(model.slots), 1)).in_dll(self.lib, "gf_param")
         self.log = (ctypes.c_float * max(len(model.log_names), 1)).in_dll(self.lib, "gf_log")
         self.initial = [s.value for s in model.slots]  # not the library's: a loaded library is shared
@@ -104,9 +109,11 @@ class HostModel:
             self.param[k] = v
 
     def tick(self, counts) -> tuple[int, ...]:
+        """One tick as the firmware runs it: gf_output (the duties, the log), then gf_update."""
         for k, c in enumerate(counts):
             self.adc_buf[k] = c if self.adc == "ideal" else int(c)
-        self.lib.gf_tick(self.adc_buf, self.pwm_buf)
+        self.lib.gf_output(self.adc_buf, self.pwm_buf)
+        self.lib.gf_update()
         return tuple(self.pwm_buf[k] for k in range(len(self.model.pwm_pins)))
 
     def logged(self) -> list[float]:

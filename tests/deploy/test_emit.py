@@ -48,6 +48,8 @@ def test_the_header_is_the_agreed_interface(model):
                  "extern const uint8_t gf_adc_channels[1];", "extern const uint8_t gf_pwm_pins[2];"):
         assert line in h, line
     assert re.search(r"void gf_tick\(const GF_ADC_T adc\[1\], GF_PWM_T pwm\[2\]\);", h)
+    assert re.search(r"void gf_output\(const GF_ADC_T adc\[1\], GF_PWM_T pwm\[2\]\);", h)
+    assert "void gf_update(void);" in h
     assert "#define GF_ADC_T uint16_t" in h and "#define GF_PWM_T uint8_t" in h
     assert (model.rate_hz, model.adc_channels, model.pwm_pins) == (1000.0, (0,), (9, 10))
     assert model.log_names == ["ref.y", "beam.y", "pid.y", "sat.y"]

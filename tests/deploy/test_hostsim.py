@@ -119,6 +119,47 @@ def test_slots_written_in_a_run_act_as_a_rebuilt_model(model):
     assert not np.array_equal(later["y_mm"][251:], tuned["y_mm"][251:])
 
 
+def test_the_output_part_moves_no_state_and_the_tick_is_output_then_update(model):
+    """gf_output (what the firmware runs before it writes the duties) reads the states and moves
+    none: run twice it gives the same duties and log; gf_update moves them (the PID's output
+    changes under a constant reading); gf_tick is the two in a row, tick for tick."""
+    import ctypes
+
+    from gflow.deploy.hostsim import HostModel
+    host = HostModel(model, "simavr")
+    lib = host.lib
+    lib.gf_tick.argtypes = [ctypes.POINTER(host.adc_t), ctypes.POINTER(ctypes.c_uint8)]
+    counts = np.random.default_rng(7).integers(380, 420, 200)
+
+    def now():
+        return tuple(host.pwm_buf), tuple(host.logged())
+
+    host.reset()
+    split = []
+    for c in counts:
+        host.adc_buf[0] = int(c)
+        lib.gf_output(host.adc_buf, host.pwm_buf)
+        split.append(now())
+        lib.gf_output(host.adc_buf, host.pwm_buf)
+        assert now() == split[-1]
+        lib.gf_update()
+    host.reset()
+    whole = []
+    for c in counts:
+        host.adc_buf[0] = int(c)
+        lib.gf_tick(host.adc_buf, host.pwm_buf)
+        whole.append(now())
+    assert whole == split
+    host.reset()
+    host.adc_buf[0] = 400
+    pid = []
+    for _ in range(3):
+        lib.gf_output(host.adc_buf, host.pwm_buf)
+        pid.append(host.logged()[model.log_names.index("pid.y")])
+        lib.gf_update()
+    assert len(set(pid)) == 3  # the states moved between the ticks
+
+
 @pytest.mark.avr
 def test_the_simulated_chips_log_is_the_host_run_sample_by_sample(tmp_path):
     """The paper's loop on the simulated chip (gflow_deployed on simavr) against hostsim with the
