@@ -30,6 +30,7 @@ from gflow.metrics import step_metrics  # noqa: E402
 
 STOP = 2.0
 DEPLOYED = REPO / "diagrams" / "maglev_pid_deployed.yaml"
+ADC_LEAD_CYCLES = 1664 + 600  # gflow_deployed starts the conversion this early (GFD_ADC_CYCLES + GFD_ADC_MARGIN)
 
 
 def cli(*argv) -> subprocess.CompletedProcess:
@@ -76,6 +77,17 @@ def sample_by_sample(log: dict, sim: dict) -> list[str]:
     return rows
 
 
+def sample_to_actuation(report: str) -> str:
+    """From the run's summary (the harness's WRITES line): the conversion's start to the duties written."""
+    import re
+    m = re.search(r"duties written min ([\d,]+) / mean ([\d,]+) / max ([\d,]+) cycles", report)
+    if not m:
+        return "sample to actuation: (the harness did not report the write)"
+    lo, mean, hi = (int(g.replace(",", "")) + ADC_LEAD_CYCLES for g in m.groups())
+    return (f"sample to actuation (the conversion's start, {ADC_LEAD_CYCLES:,} cycles before the tick, to the duties "
+            f"written): min {lo / 16:.0f} / mean {mean / 16:.0f} / max {hi / 16:.0f} us")
+
+
 def twin_run(tmp: Path):
     """gflow's own simulation of the deployed diagram, its plant's output logged too."""
     text = DEPLOYED.read_text().replace("log: [ref.y, beam.y, pid.y, beam/pwm.y]",
@@ -118,6 +130,7 @@ def main() -> None:
         traces["on the simulated chip, 1 kHz (--target deployed)"] = (t, log["simbeam_y_mm"])
         traces["through LINX at 100 Hz (--target hardware)"] = linx_run(tmp)
     print(report)
+    print(sample_to_actuation(report))
     print("the chip's logged samples against gflow's simulation of the deployed model (hostsim), tick by tick:")
     print("\n".join(sample_by_sample(log, sim)))
     print(f"{'run':52s} {'final mm':>9s} {'overshoot':>10s} {'rise':>7s} {'settle 2 %':>11s} {'settle 5 %':>11s}"
