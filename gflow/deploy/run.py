@@ -350,7 +350,7 @@ def run(path: str, *, devices: dict, settings: dict | None = None, sets: dict | 
             driven = True
             if not quiet:
                 print(f"{path}: running on the board at {rate:g} Hz, logging every "
-                      + ("tick" if dec == 1 else f"{dec}th tick ({rate / dec:g} Hz: the rows fit the wire)")
+                      + ("tick" if dec == 1 else f"{dec} ticks ({rate / dec:g} Hz: the rows fit the wire)")
                       + "; Ctrl-C stops", file=sys.stderr)
             ended, message = _stream(board, rate, stop_tick, list(later), signals, rows, quiet)
             try:
@@ -390,9 +390,9 @@ def _report_status(st, rate: float, dec: int, n_rows: int, stop_tick: int, bad_f
     return [f"  board: {st.ticks:,} ticks, {st.overruns} overruns, longest tick {st.max_tick_cycles:,} cycles "
             f"of {period:,.0f} ({100 * st.max_tick_cycles / period:.0f} %; timer resolution 64 cycles), "
             f"{st.adc_late} late conversions",
-            f"  log: {n_rows:,} rows of {expected:,} (every {'tick' if dec == 1 else f'{dec}th tick'}), "
+            f"  log: {n_rows:,} rows of {expected:,} (every {'tick' if dec == 1 else f'{dec} ticks'}), "
             f"{st.rows_dropped} dropped on the board (the wire was busy), {lost} lost on the link"
-            + (f" ({bad_frames} bad frames)" if bad_frames else "")]
+            + (f" ({bad_frames} bad frame{'s' if bad_frames != 1 else ''})" if bad_frames else "")]
 
 
 def _sim_lines(lines: list[str], rate: float) -> list[str]:

@@ -180,7 +180,7 @@ class DeployedSession(Session):
                     self.state = "running"
                     self.message = (f"running on the board at {self.rate:g} Hz, image {image.model_id} ({how}), "
                                     f"{image.flash:,} B flash; a row every "
-                                    + ("tick" if self.decimation == 1 else f"{self.decimation}th tick"))
+                                    + ("tick" if self.decimation == 1 else f"{self.decimation} ticks"))
                 ended, message = self._loop(board, start)
                 try:
                     self._status(board)      # the last figures, before the stop
