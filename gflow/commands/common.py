@@ -45,6 +45,13 @@ def add_target_options(p: argparse.ArgumentParser, targets: tuple[str, ...] = ("
                    help="override a device's port: a path or a pyserial URL such as socket://127.0.0.1:5555")
 
 
+def add_discretize_option(p: argparse.ArgumentParser) -> None:
+    from ..settings import DISCRETIZE
+    p.add_argument("--discretize", choices=DISCRETIZE, default=None,
+                   help="--target deployed: how continuous blocks on the chip are made discrete (default: the "
+                        "diagram's simulation: discretize:, tustin when it has none)")
+
+
 def settings_from(args) -> dict:
     return {dest: getattr(args, dest, None) for _, dest, _, _ in SETTING_OPTIONS}
 

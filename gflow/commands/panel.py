@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import sys
 
-from ..settings import DISCRETIZE
-from .common import add_set_option, add_setting_options, parse_devices, parse_sets, settings_from
+from .common import (add_discretize_option, add_set_option, add_setting_options, add_target_options,
+                     parse_devices, parse_sets, settings_from)
 
 TARGETS = ("simulation", "hardware", "deployed")
 
@@ -24,16 +24,12 @@ def register(sub) -> None:
         epilog="example: gflow panel diagrams/maglev_pid.yaml   "
                "(or --target hardware --device nano=socket://127.0.0.1:5555 against `gflow device serve`)")
     p.add_argument("diagram", help="the diagram file (YAML)")
-    p.add_argument("--target", choices=TARGETS, default="simulation",
-                   help="simulation (default): the model, paced by the wall clock; hardware: the board, blocks "
-                        "with a 'hardware:' entry use it, the loop runs here; deployed: that variant compiled into "
-                        "the Nano's firmware and run there, this page its front panel (--device nano=sim for the "
-                        "simulated chip; docs/panel.md)")
-    p.add_argument("--device", dest="devices", action="append", default=[], metavar="NAME=URL",
-                   help="override a device's port: a path or a pyserial URL such as socket://127.0.0.1:5555")
-    p.add_argument("--discretize", choices=DISCRETIZE, default=None,
-                   help="--target deployed: how continuous blocks on the chip are made discrete (default: the "
-                        "diagram's simulation: discretize:, tustin when it has none)")
+    add_target_options(p, TARGETS,
+                       "simulation (default): the model, paced by the wall clock; hardware: the board, blocks with a "
+                       "'hardware:' entry use it, the loop runs here; deployed: that variant compiled into the "
+                       "Nano's firmware and run there, this page its front panel (--device nano=sim for the "
+                       "simulated chip; docs/panel.md)")
+    add_discretize_option(p)
     p.add_argument("--host", default="127.0.0.1",
                    help="the address to serve on (default 127.0.0.1: this computer only)")
     p.add_argument("--port", type=int, default=5006, help="the port to serve on (default 5006; 0: any free port)")

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from ..settings import DISCRETIZE
-from .common import (add_force_option, add_set_option, add_setting_options, add_target_options, parse_devices,
+from .common import (add_discretize_option, add_force_option, add_set_option, add_setting_options, add_target_options, parse_devices,
                      parse_sets, settings_from)
 
 
@@ -22,9 +21,7 @@ def register(sub) -> None:
                        "(--device NAME=sim for the simulated chip; docs/deploy.md)")
     p.add_argument("--set-at", dest="set_at", action="append", default=[], metavar="T:BLOCK.PARAM=VALUE",
                    help="--target deployed: change a tunable parameter on the running board at t = T s")
-    p.add_argument("--discretize", choices=DISCRETIZE, default=None,
-                   help="--target deployed: how continuous blocks on the chip are made discrete (default: the "
-                        "diagram's simulation: discretize:, tustin when it has none)")
+    add_discretize_option(p)
     add_force_option(p)
     p.add_argument("--out", "-o", metavar="FILE", help="write the log: FILE.csv or FILE.npz")
     p.add_argument("--plot", metavar="FILE", help="plot the logged signals to FILE.png or FILE.svg")
@@ -48,7 +45,6 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from .. import api
     from ..outputs import FIGURE_FORMATS, RUN_FORMATS, check_output
 
     if args.out:  # before running: a long run should not end in "cannot write"

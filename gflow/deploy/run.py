@@ -18,15 +18,14 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import signal
 import sys
 import tempfile
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import UsageError
+from ..hardware.realtime import StopNow, StopSignals
 from .board import BAUD, CMD_SYNC, BoardError, DeployedBoard
 from .image import FIRMWARE_DIR, Image, build, flash
 
@@ -161,26 +160,6 @@ def _simnano():
     return mod
 
 
-class _Signals:
-    """SIGINT / SIGTERM during the run: a request to stop (the loop then stops the board)."""
-
-    def __init__(self):
-        self.request, self._old = None, {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def _handle(self, signum, frame):
-        self.request = self.request or ("terminated" if signum == signal.SIGTERM else "interrupted")
-
-    def __exit__(self, *exc):
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-
-
 class BoardConnection:
     """The board (and the simulated chip behind it, for `sim`) of one run, opened and closed for sure."""
 
@@ -277,7 +256,7 @@ def check_board(board: DeployedBoard, image: Image, model) -> str:
     return name
 
 
-def _stream(board: DeployedBoard, rate: float, stop_tick: int, later: list, signals: _Signals, rows: list,
+def _stream(board: DeployedBoard, rate: float, stop_tick: int, later: list, signals: StopSignals, rows: list,
             quiet: bool = False):
     """Rows into `rows` until the stop tick, a signal or a fault; (ended, message)."""
     last_beat = last_row_at = time.monotonic()
@@ -339,7 +318,7 @@ def run(path: str, *, devices: dict, settings: dict | None = None, sets: dict | 
     silence_ms = host_silence_ms(cfg)
     rows: list = []
     ended, message, safety, driven, plant = "failed", "", [], False, None
-    with tempfile.TemporaryDirectory(prefix="gflow-deployed-") as tmp, _Signals() as signals:
+    with tempfile.TemporaryDirectory(prefix="gflow-deployed-") as tmp, StopSignals() as signals:
         session = BoardConnection(cfg.port, image, cfg, quiet=quiet, workdir=Path(tmp))
         try:
             board = session.open()
@@ -359,7 +338,10 @@ def run(path: str, *, devices: dict, settings: dict | None = None, sets: dict | 
                 lines.append("  board: no status (it does not answer)")
         except (BoardError, OSError, RuntimeError, TimeoutError) as e:
             ended, message = "failed", str(e)
+        except StopNow:  # a second Ctrl-C or SIGTERM: stop at once, ended as the first one asked
+            ended, message = signals.request, f"{signals.request} (a second signal: stopped at once)"
         finally:
+            signals.protect = True  # the outputs to 0 are not cut short by another signal
             safety = session.close()
             if session.sim is not None:
                 lines += _sim_lines(session.sim.lines, rate)

@@ -46,7 +46,8 @@ from gflow.hardware.tickstats import TickStats
 from gflow.results import Result
 from gflow.samplegrid import SampleGrid
 
-__all__ = ["RealtimeRun", "RealtimeResult", "TickStats", "OverrunError", "LogWriteError", "prepare_run", "run",
+__all__ = ["RealtimeRun", "RealtimeResult", "TickStats", "OverrunError", "LogWriteError", "StopSignals", "StopNow",
+           "prepare_run", "run",
            "tick_period"]
 
 SPIN_S = 0.5e-3             # the last part of a wait is spun, not slept: a sleep wakes up to ~0.1 ms late
@@ -87,11 +88,11 @@ class RealtimeResult:
         return "\n".join(parts)
 
 
-class _Interrupted(BaseException):
+class StopNow(BaseException):
     """A second Ctrl-C or SIGTERM: the run stops where it is, ended as the first signal asked."""
 
 
-class _Signals:
+class StopSignals:
     """Ctrl-C and SIGTERM as requests to stop before the next tick's I/O; a second one interrupts
     at once (except while the outputs are being set to 0). The first decides how the run ended:
     interrupted (130) or terminated (143), however many follow."""
@@ -113,7 +114,7 @@ class _Signals:
         if self.request is None:
             self.request = "terminated" if signum == signal.SIGTERM else "interrupted"
         if self.count >= 2 and not self.protect:
-            raise _Interrupted
+            raise StopNow
 
     def __exit__(self, *exc):
         for sig, handler in self._previous.items():
@@ -234,7 +235,7 @@ class RealtimeRun:
         self.k = 0
         self.wall_s = 0.0
         loop_start = time.perf_counter()
-        signals = _Signals()
+        signals = StopSignals()
         status = _Status(self.status_enabled, self.settings.stop)
         gc_was = gc.isenabled()
         switch_was = sys.getswitchinterval()
@@ -262,7 +263,7 @@ class RealtimeRun:
                     # holds the interpreter for up to the switch interval (5 ms) when the loop wants it
                     sys.setswitchinterval(SWITCH_INTERVAL_S)
                     self._loop(sim, signals, status)
-        except (_Interrupted, KeyboardInterrupt):
+        except (StopNow, KeyboardInterrupt):
             signals.request = signals.request or "interrupted"
         except GflowError as e:
             ended, error = "failed", e
@@ -296,7 +297,7 @@ class RealtimeRun:
         return self._finish(sim.result(interrupted=interrupted, error=error), ended, message, safety,
                             bool(self.opened))
 
-    def _leave_safe(self, signals: _Signals) -> list[str]:
+    def _leave_safe(self, signals: StopSignals) -> list[str]:
         """Every opened device's outputs to their safe values, every device closed, the log closed;
         the problems setting outputs safe. A signal now is noted, never allowed to cut this short."""
         safety: list[str] = []
@@ -328,7 +329,7 @@ class RealtimeRun:
                               [d.summary() for d in self.devices], safety, self.out, links, driven=driven,
                               logged=self.log is not None and self.log.rows > 0)
 
-    def _loop(self, sim, signals: _Signals, status: _Status) -> None:
+    def _loop(self, sim, signals: StopSignals, status: _Status) -> None:
         perf = time.perf_counter
         T, N = self.T, self.N
         ticks = self.ticks
