@@ -252,6 +252,7 @@ class TimerLoop : public gfd::Loop {
     uint8_t sreg = SREG;
     cli();
     for (uint8_t i = 0; i < n; ++i) gf_param[slots[i]] = values[i];
+    gf_param_changed();  /* the next tick recomputes what the model prepared ahead with the old values */
     SREG = sreg;
   }
 

@@ -179,6 +179,32 @@ def interp_helper(real: str = "double") -> str:
             "}\n")
 
 
+def interp_at_helper(real: str = "double") -> str:
+    """The C of gf_interp_at and gf_interp_slopes on real: gf_interp on a table whose slopes were computed
+    once (gf_interp_slopes: the same quotient gf_interp takes between x[lo] and x[lo + 1]) and which
+    remembers the segment its last lookup ended in (seg), searching again only when v has left it: the
+    same operations on the same operands as gf_interp, so the same value bit for bit, for a lookup
+    that runs every tick on a slowly moving input (gflow.deploy: a sensor's calibration table)."""
+    return (f"static inline void gf_interp_slopes(const {real} *x, const {real} *y, {real} *s, int n) {{\n"
+            "  for (int i = 0; i + 1 < n; ++i) s[i] = (y[i + 1] - y[i]) / (x[i + 1] - x[i]);\n"
+            "}\n"
+            f"static inline {real} gf_interp_at({real} v, const {real} *x, const {real} *y, const {real} *s,\n"
+            "                                  uint16_t *seg, int n) {\n"
+            "  int lo = *seg;  /* x[lo] <= v < x[lo + 1] again, most ticks */\n"
+            "  if (!(x[lo] <= v && v < x[lo + 1])) {\n"
+            "    if (v != v) return v;\n"
+            "    if (v < x[0]) return y[0];\n"
+            "    if (v >= x[n - 1]) return y[n - 1];\n"
+            "    int hi = n - 1;\n"
+            "    lo = 0;\n"
+            "    while (hi - lo > 1) { int mid = (lo + hi) / 2; if (x[mid] <= v) lo = mid; else hi = mid; }\n"
+            "    *seg = (uint16_t)lo;\n"
+            "  }\n"
+            "  if (x[lo] == v) return y[lo];\n"
+            "  return (s[lo] * (v - x[lo])) + y[lo];\n"
+            "}\n")
+
+
 def _interp(node: ast.Call, writer: "Writer") -> str:
     v, xs, ys = node.args
     return f"gf_interp({writer.expr(v)}, {writer.expr(xs)}, {writer.expr(ys)}, {len(xs.elts)})"

@@ -76,11 +76,10 @@ def _count(node: ast.AST, ops: Counter) -> None:
         ops["load"] += 1
     elif isinstance(node, ast.Call):
         name = node.func.id
-        if name == INTERP:  # a binary search, then two differences, a slope, a product and a sum
+        if name == INTERP:  # gf_interp_at: the last segment's test, a binary search, the slope's product
             n = len(node.args[1].elts)
-            ops["cmp"] += 3 + math.ceil(math.log2(n))
-            ops["add"] += 4
-            ops["div"] += 1
+            ops["cmp"] += 6 + math.ceil(math.log2(n))
+            ops["add"] += 2
             ops["mul"] += 1
             ops["load"] += 8
             _count(node.args[0], ops)
@@ -97,6 +96,14 @@ def count(lines) -> Counter:
         ops["store"] += 1
         _count(parse(line).value, ops)
     return ops
+
+
+def to_write(lines, *, n_adc: int, n_pwm: int) -> int:
+    """Cycles from the tick's start to its duties written: the interrupt, the counts in, the
+    statements before the write (gflow.deploy.phases), the duties' conversions and writes."""
+    ops = count(lines) + Counter(convert=n_adc + n_pwm)
+    return (FIRMWARE["interrupt"] + FIRMWARE["adc_channel"] * n_adc + FIRMWARE["pwm_pin"] * n_pwm
+            + sum(COSTS.get(k, COSTS["add"]) * v for k, v in ops.items()))
 
 
 def estimate(lines, *, n_adc: int, n_pwm: int, n_log: int, n_state: int, n_param: int, n_table: int,

@@ -29,6 +29,7 @@ import numpy as np
 from ..codegen import c as c_renderer
 from ..errors import DiagnosticSink, Pos
 from . import cycles
+from . import phases
 from . import discretize as dz
 from .parts import Part, Refusal, part_of
 from .slots import Slot, SlotLiterals
@@ -36,7 +37,6 @@ from .slots import Slot, SlotLiterals
 TICK = "E461"   # a tick that does not fit its period
 LOOP = "E464"   # an algebraic loop (a discretized block with feedthrough in a loop of the chip's)
 METHOD = "E463"  # an unknown discretization method
-_LOCAL = re.compile(r"\b(?:s\d+_\d+|w\d+_\d+|n\d+|d\d+)\b")
 _TABLE = re.compile(r"\(\(const float\[\]\)\{([^{}]*)\}\)")
 
 
@@ -219,15 +219,16 @@ def _render(checked, parts: dict[int, Part], seq: list[int], rate: float, slots:
         adc += list(p.adc)
         offsets += [p.adc_offset] * len(p.adc)
         pins += list(p.pins)
-    outputs, updates, statements, x0 = [], [], [], []
+    outputs, duties, updates, statements, x0 = [], [], [], [], []
     for i in seq:
         p = parts[i]
         names = _names(p, sig, x_at[i], adc_at[i], pwm_at[i])
-        outputs.append(f"  /* {p.name}: {p.type_name} */")
+        note = f"  /* {p.name}: {p.type_name} */"
         for line in p.kernel.output:
-            outputs.append("  " + c_renderer.render(line, names, "float"))
+            outputs.append(phases.Stmt.of(note, "  " + c_renderer.render(line, names, "float"), line, names))
             statements.append(c_renderer.render(line, names, "float"))
-        outputs += [f"  pwm[{pwm_at[i] + k}] = (GF_PWM_T)d{pwm_at[i] + k};" for k in range(len(p.pins))]
+        duties += [phases.Stmt.of(note, f"  pwm[{pwm_at[i] + k}] = (GF_PWM_T)d{pwm_at[i] + k};")
+                   for k in range(len(p.pins))]
         if p.n_x:
             updates.append(f"  /* {p.name}: the next state */")
             for line in p.kernel.derivative:
@@ -235,30 +236,38 @@ def _render(checked, parts: dict[int, Part], seq: list[int], rate: float, slots:
                 statements.append(c_renderer.render(line, names, "float"))
             updates += [f"  gf_x[{x_at[i] + k}] = n{x_at[i] + k};" for k in range(p.n_x)]
             x0 += p.x0
-    logs = [f"  gf_log[{k}] = {sig(*sig_of[n])};" for k, n in enumerate(log)]
-    tables, body = _hoist(outputs + logs + updates)
-    out_body, upd_body = body[:len(outputs) + len(logs)], body[len(outputs) + len(logs):]
-    used = [{m for line in b for m in _LOCAL.findall(line)} for b in (out_body, upd_body)]
-    shared = _sorted(used[0] & used[1])  # the output's values the update reads: static storage
-    uses_t = any(re.search(r"\bt\b", line) for line in body)
-    out_head, upd_head = (_head(b, u - set(shared), rate) for b, u in zip((out_body, upd_body), used))
-    local = _sorted(used[0] | used[1])
+    split = phases.split(outputs, duties)
+    logs = ["  /* the logged signals */"] + [f"  gf_log[{k}] = {sig(*sig_of[n])};" for k, n in enumerate(log)]
+    bodies = [phases.lines(split.ahead), phases.lines(split.before), phases.lines(split.after) + logs + updates]
+    tables, joined = _hoist([ln for b in bodies for ln in b])
+    joined, lookups, n_seg = phases.remembered_lookups(joined)
+    cut = np.cumsum([len(b) for b in bodies])
+    bodies = [joined[:cut[0]], joined[cut[0]:cut[1]], joined[cut[1]:]]
+    used = [phases.names(b) for b in bodies]
+    shared = _sorted({v for k, u in enumerate(used) for v in u if any(v in o for j, o in enumerate(used) if j != k)})
+    heads = [_head(b, u - set(shared), rate) for b, u in zip(bodies, used)]
+    uses_t = any(phases.uses_t(b) for b in bodies)
+    local = _sorted(set().union(*used))
     all_lines = [ln for i in seq for ln in parts[i].kernel.output + parts[i].kernel.derivative]
     extra = Counter(convert=len(adc) + len(pins) + (2 if uses_t else 0), div=1 if uses_t else 0,
                     store=len(log) + n_x)
     est = cycles.estimate(all_lines, n_adc=len(adc), n_pwm=len(pins), n_log=len(log), n_state=n_x,
                           n_param=len(slots), n_table=sum(int(t.split("[")[1].split("]")[0]) for t in tables),
                           n_locals=len(local), extra=extra)
+    write = cycles.to_write([st.kernel for st in split.before if st.kernel], n_adc=len(adc), n_pwm=len(pins))
     summary = [p.summary for i in seq if (p := parts[i]).summary]
     summary.append(f"tick: {dz.rate_text(rate)}, {len(seq)} blocks, {n_x} states, {len(slots)} tunable values, "
                    f"{len(adc)} ADC channel{'s' if len(adc) != 1 else ''} in, {len(pins)} PWM pin"
                    f"{'s' if len(pins) != 1 else ''} out, {len(log)} logged")
     summary.append(f"estimate: {est.describe(rate)}; flash about {est.flash_bytes} B, RAM about {est.ram_bytes} B "
                    "(the model alone)")
+    summary.append(f"duties: written about {write} cycles ({1e6 * write / cycles.F_CPU:.0f} us) after the tick is due: "
+                   f"{_n(len(split.ahead), 'statement')} prepared ahead, {len(split.before) - len(pins)} before the write, "
+                   f"{len(split.after)} after it")
     name = getattr(checked.diagram, "name", None) or "diagram"
     header = _header(name, rate, len(adc), len(pins), len(slots), len(log))
-    c_source = _source(name, rate, adc, pins, slots, log, x0, tables, shared, (out_head, out_body),
-                       (upd_head, upd_body), summary)
+    c_source = _source(name, rate, adc, pins, slots, log, x0, tables, shared, list(zip(heads, bodies)),
+                       lookups, n_seg, summary)
     return DeployedModel(c_source, header, rate, tuple(adc), tuple(pins), log, slots, summary, est, statements,
                          method=method, adc_offsets=tuple(offsets))
 
@@ -303,10 +312,13 @@ extern const uint8_t gf_pwm_pins[{_dim(n_pwm)}];      /* Arduino pin numbers */
 extern float gf_param[{_dim(n_param)}];  /* from the diagram; the host may overwrite between ticks */
 extern float gf_log[{_dim(n_log)}];      /* the logged signals after the last tick */
 void gf_reset(void);                /* every state to its initial value, tick count 0 */
-/* A tick, t = k / GF_RATE_HZ, in two parts (as generated controller code splits it): gf_output
- * computes every block's output from this tick's ADC counts and the states, the PWM duties (pwm)
- * and gf_log; write the duties to the pins, then call gf_update, which moves every state to its
- * next value and the tick count k to k + 1. Nothing but the parameters may change between them. */
+void gf_param_changed(void);        /* call after writing gf_param: the next gf_output takes the new values */
+/* A tick, t = k / GF_RATE_HZ, in two parts (as generated controller code splits it, the duties
+ * first): gf_output computes the PWM duties (pwm) from this tick's ADC counts, the states and what
+ * the last gf_update prepared for this tick; write the duties to the pins, then call gf_update,
+ * which computes the other outputs and gf_log, moves every state to its next value and the tick
+ * count k to k + 1, and prepares what the next duties need that no ADC count reaches. Nothing but
+ * the parameters (then gf_param_changed) may change between them. */
 void gf_output(const GF_ADC_T adc[{_dim(n_adc)}], GF_PWM_T pwm[{_dim(n_pwm)}]);
 void gf_update(void);
 void gf_tick(const GF_ADC_T adc[{_dim(n_adc)}], GF_PWM_T pwm[{_dim(n_pwm)}]);  /* gf_output, then gf_update */
@@ -314,24 +326,32 @@ void gf_tick(const GF_ADC_T adc[{_dim(n_adc)}], GF_PWM_T pwm[{_dim(n_pwm)}]);  /
 """
 
 
-def _source(name, rate, adc, pins, slots, log, x0, tables, shared, output, update, summary) -> str:
+def _source(name, rate, adc, pins, slots, log, x0, tables, shared, funcs, lookups, n_seg, summary) -> str:
     lit = [c_renderer.literal(s.value, "float") for s in slots] or ["0.0f"]
     params = "\n".join(f"  {v},  /* {k}: {s.block}.{s.what} */" for k, (v, s) in enumerate(zip(lit, slots))) \
         or "  0.0f"
     x0_text = ", ".join(c_renderer.literal(v, "float") for v in x0) or "0.0f"
     logs = "\n".join(f" *   gf_log[{k}] = {n}" for k, n in enumerate(log))
-    statics = "\n".join(["/* the outputs' values the state update reads (gf_output writes them, gf_update reads them) */"]
+    statics = "\n".join(["/* the values computed in one function and read in another (gf_prepare, gf_output, gf_update) */"]
                         + [f"static float {', '.join(shared[k:k + 10])};" for k in range(0, len(shared), 10)]) \
         if shared else ""
+    lookup = "\n".join([f"static float {s}[{n - 1}];  /* the slopes of {x} -> {y} (gf_interp_slopes) */"
+                        for x, y, n, s in lookups]
+                       + ([f"static uint16_t gf_seg[{n_seg}];  /* each lookup's last segment */"] if n_seg else []))
+    slopes = "".join(f"  gf_interp_slopes({x}, {y}, {s}, {n});\n" for x, y, n, s in lookups)
+    segs = f"  for (int i = 0; i < {n_seg}; ++i) gf_seg[i] = 0;\n" if n_seg else ""
+    (prep_head, prep), (out_head, out), (upd_head, upd) = funcs
+    ready = "  if (!gf_ready) gf_prepare();\n" if prep else ""
     said = "\n".join(f" *   {s}" for s in summary)
+    helpers = c_renderer.prelude("float") + (c_renderer.interp_at_helper("float") if lookups else "")
     return f"""/* model.c: the deployed model of '{name}' at {dz.rate_text(rate)}, generated by gflow from the
- * blocks' kernel statements (gflow/deploy/emit.py). Do not edit.
+ * blocks' kernel statements (gflow/deploy/emit.py, gflow/deploy/phases.py). Do not edit.
 {said}
  * logged:
 {logs}
  */
 #include "model.h"
-{c_renderer.prelude("float")}#define LA gf_param
+{helpers}#define LA gf_param
 
 const uint8_t gf_adc_channels[{_dim(len(adc))}] = {{{", ".join(map(str, adc)) or "0"}}};
 const uint8_t gf_pwm_pins[{_dim(len(pins))}] = {{{", ".join(map(str, pins)) or "0"}}};
@@ -342,24 +362,38 @@ float gf_log[{_dim(len(log))}];
 static const float gf_x0[{_dim(len(x0))}] = {{{x0_text}}};
 static float gf_x[{_dim(len(x0))}];
 static uint32_t gf_k;
+static uint8_t gf_ready;  /* what gf_prepare computes is this tick's */
 {chr(10).join(tables)}
+{lookup}
 {statics}
 
 void gf_reset(void) {{
   for (int i = 0; i < {len(x0)}; ++i) gf_x[i] = gf_x0[i];
   for (int i = 0; i < {_dim(len(log))}; ++i) gf_log[i] = 0.0f;
-  gf_k = 0;
+{slopes}{segs}  gf_k = 0;
+  gf_ready = 0;
+}}
+
+void gf_param_changed(void) {{
+  gf_ready = 0;
+}}
+
+/* what this tick's duties need that does not depend on its ADC counts */
+static void gf_prepare(void) {{
+{chr(10).join(prep_head + prep)}
+  gf_ready = 1;
 }}
 
 void gf_output(const GF_ADC_T adc[{_dim(len(adc))}], GF_PWM_T pwm[{_dim(len(pins))}]) {{
   (void)adc;
   (void)pwm;
-{chr(10).join(output[0] + output[1])}
+{ready}{chr(10).join(out_head + out)}
 }}
 
 void gf_update(void) {{
-{chr(10).join(update[0] + update[1])}
+{chr(10).join(upd_head + upd)}
   ++gf_k;
+  gf_prepare();
 }}
 
 void gf_tick(const GF_ADC_T adc[{_dim(len(adc))}], GF_PWM_T pwm[{_dim(len(pins))}]) {{
@@ -381,3 +415,7 @@ def deploy(path: str, *, sets: dict | None = None, method: str | None = None, ra
     check_hardware(checked, sink, device_overrides, diagram=diagram)
     sink.raise_if_errors()
     return emit(checked, plan, method=method, rate_hz=rate_hz, source=path, sets=sets)
+
+
+def _n(k: int, what: str) -> str:
+    return f"{k} {what}{'' if k == 1 else 's'}"

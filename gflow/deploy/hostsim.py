@@ -107,6 +107,7 @@ class HostModel:
         """Write parameter slots (as the host writes them on the board between ticks)."""
         for k, v in slots.items():
             self.param[k] = v
+        self.lib.gf_param_changed()
 
     def tick(self, counts) -> tuple[int, ...]:
         """One tick as the firmware runs it: gf_output (the duties, the log), then gf_update."""

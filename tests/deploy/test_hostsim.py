@@ -121,8 +121,8 @@ def test_slots_written_in_a_run_act_as_a_rebuilt_model(model):
 
 def test_the_output_part_moves_no_state_and_the_tick_is_output_then_update(model):
     """gf_output (what the firmware runs before it writes the duties) reads the states and moves
-    none: run twice it gives the same duties and log; gf_update moves them (the PID's output
-    changes under a constant reading); gf_tick is the two in a row, tick for tick."""
+    none: run twice it gives the same duties; gf_update computes the log and moves the states (the
+    PID's output changes under a constant reading); gf_tick is the two in a row, tick for tick."""
     import ctypes
 
     from gflow.deploy.hostsim import HostModel
@@ -131,32 +131,33 @@ def test_the_output_part_moves_no_state_and_the_tick_is_output_then_update(model
     lib.gf_tick.argtypes = [ctypes.POINTER(host.adc_t), ctypes.POINTER(ctypes.c_uint8)]
     counts = np.random.default_rng(7).integers(380, 420, 200)
 
-    def now():
-        return tuple(host.pwm_buf), tuple(host.logged())
+    def duties():
+        return tuple(host.pwm_buf)
 
     host.reset()
     split = []
     for c in counts:
         host.adc_buf[0] = int(c)
         lib.gf_output(host.adc_buf, host.pwm_buf)
-        split.append(now())
+        first = duties()
         lib.gf_output(host.adc_buf, host.pwm_buf)
-        assert now() == split[-1]
+        assert duties() == first
         lib.gf_update()
+        split.append((first, tuple(host.logged())))
     host.reset()
     whole = []
     for c in counts:
         host.adc_buf[0] = int(c)
         lib.gf_tick(host.adc_buf, host.pwm_buf)
-        whole.append(now())
+        whole.append((duties(), tuple(host.logged())))
     assert whole == split
     host.reset()
     host.adc_buf[0] = 400
     pid = []
     for _ in range(3):
         lib.gf_output(host.adc_buf, host.pwm_buf)
-        pid.append(host.logged()[model.log_names.index("pid.y")])
         lib.gf_update()
+        pid.append(host.logged()[model.log_names.index("pid.y")])
     assert len(set(pid)) == 3  # the states moved between the ticks
 
 
