@@ -59,9 +59,11 @@ def whole_numbers(values, name: str, what: str):
 
 
 def signed_duty(u, supply: float, bidirectional: bool):
-    """The MDD3A's mapping: D = round(255 min(|u|/Vs, 1)), signed by u (one pin: u <= 0 gives 0)."""
+    """The MDD3A's mapping: D = round(min(|u| 255/Vs, 255)), signed by u (one pin: u <= 0 gives 0).
+    A product, not a quotient: on the chip (gflow/deploy) a float division is three multiplications'
+    time, and the duty is on the path from the sample to the write."""
     mag = np.abs(u) if bidirectional else np.maximum(u, 0.0)
-    d = np.floor(DUTY_MAX * np.minimum(mag / supply, 1.0) + 0.5)
+    d = np.floor(np.minimum(mag * (DUTY_MAX / supply), float(DUTY_MAX)) + 0.5)
     return np.where(u < 0, -d, d) if bidirectional else d
 
 
@@ -166,7 +168,7 @@ class AnalogIn(Block):
 class PWMOut(Block):
     """Drives PWM pins from a signed voltage command: one pin, or an MDD3A's two (A forward, B backward).
 
-    duty D = round(255 min(|u|/supply, 1)): with two pins [A, B], u >= 0 sends (A = D, B = 0)
+    duty D = round(min(|u| 255/supply, 255)): with two pins [A, B], u >= 0 sends (A = D, B = 0)
     and u < 0 (A = 0, B = D), both in one frame; with one pin, u <= 0 sends 0. The command is
     thus clipped to +-supply and quantized to supply/255 (47 mV at 12 V). The output y is the
     voltage the driver applies, sign * D/255 * supply, in simulation (the twin) and on the
@@ -218,16 +220,16 @@ class PWMOut(Block):
     def arithmetic(self, p, w):
         """On the chip (gflow/deploy): the command u0 to y0, the applied volts (as output), and y1.. the
         duty of each pin (0..255, as signed_duty: A forward, B backward; a NaN command gives 0)."""
-        supply = float_text(p.supply)  # a divisor: a literal of the form, not a tunable value
+        per_volt, top = w.lit(DUTY_MAX / p.supply), float(DUTY_MAX)
         if p.bidirectional:
-            mag = [f"w0 = abs(u0) / {supply}"]
+            mag = [f"w0 = abs(u0) * {per_volt}"]
             duties = ["y1 = w2 if u0 >= 0.0 else 0.0", "y2 = w2 if u0 < 0.0 else 0.0"]
             signed = "w3 = -w2 if u0 < 0.0 else w2"
         else:
-            mag = [f"w0 = (0.0 if u0 < 0.0 else u0) / {supply}"]
+            mag = [f"w0 = (0.0 if u0 < 0.0 else u0) * {per_volt}"]
             duties = ["y1 = w2 if w2 >= 0.0 else 0.0"]
             signed = "w3 = w2"
-        return Kernel(output=tuple(mag + ["w1 = 1.0 if w0 > 1.0 else w0", f"w2 = floor({float(DUTY_MAX)!r} * w1 + 0.5)",
+        return Kernel(output=tuple(mag + [f"w1 = {top!r} if w0 > {top!r} else w0", "w2 = floor(w1 + 0.5)",
                                           signed, f"y0 = w3 * {w.lit(p.volts_per_duty)}"] + duties))
 
 
