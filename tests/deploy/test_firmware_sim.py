@@ -268,3 +268,25 @@ def test_a_long_tick_at_a_divided_rate_keeps_the_rate_and_is_timed_right(chip, t
     assert len(due) > 10 and np.all(np.abs(np.diff(due) - 160_000) <= 5)
     assert np.all(cycles > 16_000) and st.overruns == 0
     assert cycles.max() - 2 * 64 <= st.max_tick_cycles <= cycles.max()
+
+
+@pytest.mark.parametrize("pin_a", [9, 5])
+def test_full_and_zero_duties_on_the_compare_registers_and_on_analogwrite(chip, pin_a):
+    """D9/D10 are written straight into Timer1's compare registers, their outputs connected for the
+    whole run (0 and 255 as the compare's constant low and high); D5 keeps analogWrite. Every duty,
+    0 and 255 included, shows on the pins, and a stop leaves them all at 0."""
+    sim, board = chip(ds.echo_image(pin_a=pin_a), adc={0: 2.5})
+    count = ds.counts_for(2.5)
+    board.set_params({0: 4.0, 1: 255.0})                       # count x 4 / 4 clips at 255
+    board.start()
+    assert echo_duty(count, 4.0) == 255
+    for gain, d10 in ((4.0, 255.0), (0.0, 0.0), (1.0, 128.0), (4.0, 0.0), (0.0, 255.0)):
+        board.set_params({0: gain, 1: d10})
+        want = {pin_a: echo_duty(count, gain), 10: int(d10)}
+        assert sim.wait_duties(want) == {**sim.duties(), **want}
+    board.stop()
+    assert set(sim.wait_duties({pin_a: 0, 10: 0}).values()) == {0}
+    board.start()                                              # a second run starts from 0 again
+    assert sim.wait_duties({pin_a: 0, 10: 255})[10] == 255
+    board.request(CMD_DISCONNECT)
+    assert set(sim.wait_duties({pin_a: 0, 10: 0}).values()) == {0}
