@@ -150,6 +150,7 @@ typedef struct {
   int duty_valid;
   double last_record_s;
   double beam_y, beam_v;  /* displacement (mm) and its rate (mm/s) */
+  avr_cycle_count_t beam_cycle;  /* the cycle the beam's state is at */
   double coil_v;
   uint16_t ubrr;
   int uart_on;
@@ -267,12 +268,15 @@ static void set_adc_input(int channel, double volts) {
                 (uint32_t)lround(volts * 1000.0)); /* simavr takes millivolts */
 }
 
-/* simavr samples the input when the conversion result is read; the firmware starts a
- * conversion right before, so updating every channel at the start is exact enough. */
+static void beam_advance_to(avr_cycle_count_t cycle);
+
+/* A conversion starts: every channel's volts at this cycle (the beam moved to it), as the ADC's
+ * sample-and-hold takes them; simavr converts what it was given when the result is read. */
 static void on_adc_trigger(struct avr_irq_t* irq, uint32_t value, void* param) {
   (void)irq;
   (void)value;
   (void)param;
+  beam_advance_to(H.avr->cycle);
   double t = sim_now_s();
   for (int ch = 0; ch < NUM_ADC; ++ch) set_adc_input(ch, source_volts(ch, t));
 }
@@ -350,6 +354,50 @@ static void beam_step(double dt) {
   beam_derivative(y + dt * k3y, v + dt * k3v, u, &k4y, &k4v);
   H.beam_y = y + dt / 6.0 * (k1y + 2 * k2y + 2 * k3y + k4y);
   H.beam_v = v + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v);
+}
+
+/* The beam to the given cycle with the coil voltage it has had since its last event, in RK4 steps
+ * of at most the observation tick: the coil's voltage changes when the firmware writes a PWM
+ * register, and the ADC samples the Hall sensor when a conversion starts, at those cycles (not
+ * on the observation tick's grid). */
+static void beam_advance_to(avr_cycle_count_t cycle) {
+  if (!H.beam_enabled || cycle <= H.beam_cycle) return;
+  double left = (double)(cycle - H.beam_cycle) / (double)H.avr->frequency, most = H.tick_us * 1e-6;
+  while (left > 0) {
+    double h = left < most ? left : most;
+    beam_step(h);
+    left -= h;
+  }
+  H.beam_cycle = cycle;
+}
+
+/* A write to a register a PWM pin's level depends on (compare register, timer control, port,
+ * direction): the beam moves to this cycle under the old duty, then the new one is read. */
+static void on_pwm_register(struct avr_irq_t* irq, uint32_t value, void* param) {
+  (void)irq;
+  (void)value;
+  (void)param;
+  beam_advance_to(H.avr->cycle);
+  observe_pwm(sim_now_s());
+}
+
+static void watch_pwm_registers(void) {
+  uint16_t addrs[4 + 2 * NUM_PWM];
+  int n = 0;
+  addrs[n++] = REG_DDRB;
+  addrs[n++] = REG_PORTB;
+  addrs[n++] = REG_DDRD;
+  addrs[n++] = REG_PORTD;
+  for (int i = 0; i < NUM_PWM; ++i) {
+    addrs[n++] = PWM_PINS[i].tccra;
+    addrs[n++] = PWM_PINS[i].ocr;
+  }
+  for (int i = 0; i < n; ++i) {
+    int seen = 0;
+    for (int j = 0; j < i; ++j) seen |= addrs[j] == addrs[i];
+    if (!seen)
+      avr_irq_register_notify(avr_iomem_getirq(H.avr, addrs[i], NULL, AVR_IOMEM_IRQ_ALL), on_pwm_register, NULL);
+  }
 }
 
 /* ---- UART observation ---------------------------------------------------------------- */
@@ -497,7 +545,7 @@ static void throttle(double sim_s) {
 static avr_cycle_count_t on_tick(struct avr_t* avr, avr_cycle_count_t when, void* param) {
   (void)param;
   double t = (double)when / (double)avr->frequency;
-  if (H.beam_enabled) beam_step(H.tick_us * 1e-6);
+  beam_advance_to(when);
   observe_pwm(t);
   observe_baud();
   if (H.duration_s > 0 && t >= H.duration_s) stop_requested = STOP_DURATION;
@@ -523,6 +571,7 @@ static void on_chip_reset(void) {
   fflush(H.ctl);
   H.uart_on = 0;
   mark_depth = 0;
+  if (H.beam_cycle > H.avr->cycle) H.beam_cycle = H.avr->cycle;
   avr_cycle_timer_register(H.avr, H.tick_cycles, on_tick, NULL);
 }
 
@@ -713,6 +762,7 @@ int main(int argc, char** argv) {
 
   avr_irq_register_notify(avr_io_getirq(H.avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_OUT_TRIGGER),
                           on_adc_trigger, NULL);
+  watch_pwm_registers();
   if (H.tick_csv_path) {
     H.tick_csv = fopen(H.tick_csv_path, "w");
     if (!H.tick_csv) die("cannot write %s: %s", H.tick_csv_path, strerror(errno));

@@ -3,26 +3,22 @@
 The model's C (float, as on the chip) is compiled with the host's C compiler
 (gflow.native.build.load) and ticked at its rate; between ticks the beam of the simavr harness
 (firmware/sim/harness.c --beam: Y(s)/V(s) = 337.5/(s^2 + 8.1 s + 5994) mm/V about an operating
-point of 1 mm, the coil at supply * (duty A - duty B) / 255) advances on the harness's grid of
-100 us, each step exact for the coil voltage held over it (the harness takes RK4 steps there:
-the two agree to ~1e-12 mm). At each tick the Hall sensor's volts (the paper's calibration
+point of 1 mm, the coil at supply * (duty A - duty B) / 255) moves exactly for the coil voltage
+held between the duties' writes (the harness takes RK4 steps of at most 100 us between its
+events: the two agree to ~1e-12 mm). At each tick the Hall sensor's volts (the paper's calibration
 table, linear, as the harness) go through the ADC as simavr converts them: millivolts rounded,
 then floor(mV * 1023 / Vcc_mV), at most 1023 (`adc="simavr"`), or unquantized, counts =
 V * 1023 / Vcc as a float, less the half count that an analog_in with decode: mid adds (`adc="ideal"`:
 the model compiled with GF_ADC_T float; it decodes the volts exactly).
 
 Timing: by default the beam is read at the tick and the duty acts from it (the sampled loop of
-the textbook). SIMULATED_CHIP is the timing of gflow's firmware on the simulated chip: the
-conversion starts 141 us (1664 + 600 cycles) before the tick, and the firmware writes the duties
-as soon as gf_output returns them (before gf_update and the stream's row), 6,280 cycles after
-the tick is due on average (the harness's WRITES line, over 2,000 ticks of the maglev loop: min
-5,818, max about 7,400 with the interrupts that land in it): latency_s 393 us. On the harness's
-100 us grid the duty acts from the first grid point after it (here 400 us; on the chip the grid's
-phase against the tick differs from run to run, so there it acts 393 to 493 us after the tick):
-with it the logged samples of a 1 kHz maglev run (decode: mid) equal the chip's in 90 to 98 % of
-the ticks of the first second, 70 to 74 % of two seconds (the settled loop dithers between two
-counts), the rest one ADC count off where a count changes a tick earlier or later (the tick's
-phase against the harness's grid, and the host's frames' interrupts).
+the textbook). SIMULATED_CHIP is the timing of gflow's firmware on the simulated chip, as the
+harness sees it (it moves the beam to the cycle of each PWM register write and of each
+conversion's start): the conversion starts 144 us (36 counts of Timer2: 1664 + 600 cycles
+rounded up) before the tick, and the firmware writes the duties as soon as gf_output returns them
+(before gf_update and the stream's row), WRITE_CYCLES after the tick is due on average (the
+harness's WRITES line over a 2 s run of the maglev loop; the fastest tick 240 cycles sooner, the
+slowest about 1,500 later, with the interrupts that land in it).
 
 The result is the logged signals at t = k / rate, sample by sample comparable with the
 simulated chip's (gflow run --target deployed --device nano=sim).
@@ -44,8 +40,8 @@ BEAM_NUM, BEAM_A1, BEAM_A0 = 337.5, 8.1, 5994.0
 CAL_MM = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0)
 CAL_V = (0.93, 0.976, 1.4, 1.9, 2.2, 2.33, 2.38, 2.43, 2.45, 2.46, 2.48, 2.49, 2.51)
 ADCS = ("simavr", "ideal")
-HARNESS_STEP_S = 1e-4  # the harness's beam step (firmware/sim/harness.c TICK_US_DEFAULT)
-SIMULATED_CHIP = {"adc_lead_s": 1.4e-4, "latency_s": 6280 / 16e6}  # gflow_deployed on simavr (see above)
+WRITE_CYCLES = 3420  # gflow_deployed on simavr: the duties written, cycles after the tick is due (see above)
+SIMULATED_CHIP = {"adc_lead_s": 2304 / 16e6, "latency_s": WRITE_CYCLES / 16e6}
 
 
 @dataclass(frozen=True)
@@ -132,22 +128,18 @@ def _beam_zoh(h: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def simulate(model: DeployedModel, stop: float, *, rig: BeamRig = BeamRig(), adc: str = "simavr",
-             latency_s: float = 0.0, adc_lead_s: float = 0.0, step_s: float = HARNESS_STEP_S,
+             latency_s: float = 0.0, adc_lead_s: float = 0.0,
              sets: dict[float, dict[int, float]] | None = None) -> dict[str, np.ndarray]:
     """Run the model on the host against the beam for stop seconds: {"t", each log name, "y_mm", "coil_v"}.
 
-    The beam advances on a grid of step_s (the harness's 100 us), its coil voltage held over each
-    step as the harness holds the duty it saw at the step's start: a duty the chip writes latency_s
-    into tick k acts from the first grid point at or after it; the ADC reads the beam at the grid
-    point at or before adc_lead_s ahead of the tick (the firmware starts the conversion that early).
-    sets: {time: {slot: value}} written before the first tick at or after that time."""
+    As the harness does: the duty the chip writes latency_s into tick k acts from that instant (the
+    beam's coil voltage held between writes; each stretch exact for the held voltage); the ADC
+    samples the beam adc_lead_s ahead of the tick (the firmware starts the conversion that early;
+    simavr takes the volts at the start). sets: {time: {slot: value}} written before the first
+    tick at or after that time."""
     host = HostModel(model, adc)
     T = 1.0 / model.rate_hz
-    m = int(round(T / step_s))
-    if m < 1 or abs(m * step_s - T) > 1e-9 * T:
-        raise ValueError(f"step_s {step_s:g} s must divide the tick {T:g} s")
-    lat, lead = int(np.ceil(latency_s / step_s - 1e-9)), int(np.ceil(adc_lead_s / step_s - 1e-9))
-    if not (0 <= lat < m and 0 <= lead <= m):
+    if not (0.0 <= latency_s < T and 0.0 <= adc_lead_s <= T):
         raise ValueError(f"latency_s and adc_lead_s must be within one tick ({T:g} s)")
     n = int(np.floor(stop * model.rate_hz + 1e-9)) + 1
     pins = list(model.pwm_pins)
@@ -158,28 +150,32 @@ def simulate(model: DeployedModel, stop: float, *, rig: BeamRig = BeamRig(), adc
     ia, ib = pins.index(rig.pin_a), pins.index(rig.pin_b)
     where = list(model.adc_channels).index(rig.channel)
     offset = model.adc_offsets[where] if model.adc_offsets else 0.0
-    Phi, Gamma = _beam_zoh(step_s)
+    # within a tick: the write at latency_s, the next tick's sample at T - adc_lead_s
+    events = sorted([(latency_s, "write"), (T - adc_lead_s, "sample"), (T, "end")])
+    stretches, at = [], 0.0
+    for when, what in events:
+        stretches.append((_beam_zoh(when - at), what))
+        at = when
     pending = sorted((sets or {}).items())
-    x, u, new_u = np.zeros(2), 0.0, 0.0
+    x, u = np.zeros(2), 0.0
     out = np.empty((n, len(model.log_names)))
     ys, coil = np.empty(n), np.empty(n)
     counts = [0.0] * len(model.adc_channels)
-    reading = rig.counts(rig.hall_volts(0.0), adc, offset)  # before the first tick: the beam at rest
-    for g in range(n * m):
-        k, r = divmod(g, m)
-        if lead and r == m - lead:  # the conversion for tick k + 1
-            reading = rig.counts(rig.hall_volts(x[0]), adc, offset)
-        if r == 0:
-            while pending and pending[0][0] <= k * T + 1e-12:
-                host.set(pending.pop(0)[1])
-            ys[k] = x[0]
-            counts[where] = reading if lead else rig.counts(rig.hall_volts(x[0]), adc, offset)
-            duty = host.tick(counts)
-            out[k] = host.logged()
-            new_u = coil[k] = rig.supply_v * (duty[ia] - duty[ib]) / 255.0
-        if r == lat:
-            u = new_u
-        x = Phi @ x + Gamma * u
+    reading = rig.counts(rig.hall_volts(0.0), adc, offset)  # the first tick's sample: the beam at rest
+    for k in range(n):
+        while pending and pending[0][0] <= k * T + 1e-12:
+            host.set(pending.pop(0)[1])
+        ys[k] = x[0]
+        counts[where] = reading
+        duty = host.tick(counts)
+        out[k] = host.logged()
+        coil[k] = rig.supply_v * (duty[ia] - duty[ib]) / 255.0
+        for (Phi, Gamma), what in stretches:
+            x = Phi @ x + Gamma * u
+            if what == "write":
+                u = coil[k]
+            elif what == "sample":
+                reading = rig.counts(rig.hall_volts(x[0]), adc, offset)
     result = {"t": np.arange(n) * T, "y_mm": ys, "coil_v": coil}
     result.update({name: out[:, j] for j, name in enumerate(model.log_names)})
     return result
