@@ -34,7 +34,7 @@ struct Status {
   uint16_t maxTickCycles; /* longest tick, CPU cycles (from the tick's due time) */
   uint16_t lastTickCycles;
   uint16_t rowsDropped;   /* rows the link could not take in time */
-  uint16_t adcLate;       /* ticks whose conversions had not finished */
+  uint16_t adcLate;       /* ticks that waited for their conversions to finish */
   uint16_t decimation;
 };
 

@@ -14,7 +14,8 @@
  * at prescaler 8: 3.92 kHz phase-correct PWM instead of the core's 490 Hz (the Cytron MDD3A takes
  * up to 20 kHz), so a new duty, taken at the timer's TOP, acts within 0.26 ms instead of 2 ms.
  * The ADC converts the model's channels in a chain of interrupts started a conversion time
- * (about 144 us for one channel) before each tick.
+ * (112 us for one channel: 1,664 cycles and an ADC clock, in Timer2 counts) before each tick;
+ * a tick whose conversion is not done waits for it.
  * The tick runs with interrupts enabled, so the UART, millis() and the ADC go on during it.
  * Safety: every PWM output is 0 at reset, on stop, on disconnect and when the host falls
  * silent with on_silent = stop; the watchdog (120 ms) resets a stuck loop into that state.
@@ -38,7 +39,8 @@ static_assert(GF_N_LOG <= GFD_MAX_LOG, "a stream row holds at most 13 logged sig
 static_assert(GF_N_ADC <= 8 && GF_N_PWM <= 6, "the Nano has 8 analog inputs and 6 PWM pins");
 
 #define GFD_ADC_CYCLES 1664U  /* one conversion: 13 ADC clocks at 16 MHz / 128 */
-#define GFD_ADC_MARGIN 600U   /* the ADC clock edge, interrupts that delay the start or the store */
+#define GFD_ADC_MARGIN 128U   /* the ADC clock's edge (a conversion starts at the next one): a tick whose
+                                 conversion is not done waits for it (its sample is still the tick's own) */
 #define GFD_N_ADC_BUF (GF_N_ADC > 0 ? GF_N_ADC : 1)
 #define GFD_N_PWM_BUF (GF_N_PWM > 0 ? GF_N_PWM : 1)
 #define GFD_N_LOG_BUF (GF_N_LOG > 0 ? GF_N_LOG : 1)
@@ -198,10 +200,13 @@ ISR(TIMER2_COMPA_vect) {
   inTick = 1;
   uint16_t due = baseCount;
   for (;;) {
-    if (adcPending) ++adcLate;
     uint16_t adc[GFD_N_ADC_BUF];
-    for (uint8_t i = 0; i < GF_N_ADC; ++i) adc[i] = adcBuf[i];
     sei();
+    if (adcPending) {  /* started on time, not done (an interrupt delayed its start or its store): wait */
+      ++adcLate;
+      while (adcPending) {}
+    }
+    for (uint8_t i = 0; i < GF_N_ADC; ++i) adc[i] = adcBuf[i];  /* no conversion runs until the next start */
     runTick(adc);
     cli();
     /* from the compare match that made this tick due: whole base periods, then Timer2's count */

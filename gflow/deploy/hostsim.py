@@ -14,8 +14,8 @@ the model compiled with GF_ADC_T float; it decodes the volts exactly).
 Timing: by default the beam is read at the tick and the duty acts from it (the sampled loop of
 the textbook). SIMULATED_CHIP is the timing of gflow's firmware on the simulated chip, as the
 harness sees it (it moves the beam to the cycle of each PWM register write and of each
-conversion's start): the conversion starts 144 us (36 counts of Timer2: 1664 + 600 cycles
-rounded up) before the tick, and the firmware writes the duties as soon as gf_output returns them
+conversion's start): the conversion starts 112 us (28 counts of Timer2: 1,664 cycles and an ADC
+clock) before the tick (a tick whose conversion is late waits for it), and the firmware writes the duties as soon as gf_output returns them
 (before gf_update and the stream's row), WRITE_CYCLES after the tick is due on average (the
 harness's WRITES line over a 2 s run of the maglev loop; the fastest tick 240 cycles sooner, the
 slowest about 1,500 later, with the interrupts that land in it).
@@ -40,8 +40,8 @@ BEAM_NUM, BEAM_A1, BEAM_A0 = 337.5, 8.1, 5994.0
 CAL_MM = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0)
 CAL_V = (0.93, 0.976, 1.4, 1.9, 2.2, 2.33, 2.38, 2.43, 2.45, 2.46, 2.48, 2.49, 2.51)
 ADCS = ("simavr", "ideal")
-WRITE_CYCLES = 3420  # gflow_deployed on simavr: the duties written, cycles after the tick is due (see above)
-SIMULATED_CHIP = {"adc_lead_s": 2304 / 16e6, "latency_s": WRITE_CYCLES / 16e6}
+WRITE_CYCLES = 3370  # gflow_deployed on simavr: the duties written, cycles after the tick is due (see above)
+SIMULATED_CHIP = {"adc_lead_s": 1792 / 16e6, "latency_s": WRITE_CYCLES / 16e6}
 
 
 @dataclass(frozen=True)

@@ -371,7 +371,7 @@ def _report_status(st, rate: float, dec: int, n_rows: int, stop_tick: int, bad_f
     lost = max(expected - n_rows - st.rows_dropped, 0)
     return [f"  board: {st.ticks:,} ticks, {st.overruns} overruns, longest tick {st.max_tick_cycles:,} cycles "
             f"of {period:,.0f} ({100 * st.max_tick_cycles / period:.0f} %; timer resolution 64 cycles), "
-            f"{st.adc_late} late conversions",
+            f"{st.adc_late} ticks waited for their conversion",
             f"  log: {n_rows:,} rows of {expected:,} (every {'tick' if dec == 1 else f'{dec} ticks'}), "
             f"{st.rows_dropped} dropped on the board (the wire was busy), {lost} lost on the link"
             + (f" ({bad_frames} bad frame{'s' if bad_frames != 1 else ''})" if bad_frames else "")]
