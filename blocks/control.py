@@ -172,23 +172,30 @@ class PID(KernelMethods, Block):
                       derivative=tuple(errors + ([f"w3 = {v}"] if need_v else []) + der), modes=modes)
 
     def sampled_arithmetic(self, p, w):
-        """The sampled form, z = [I[k-1], D[k-1], e_d[k-1]]: the output v = I[k-1] + ki T e_i + kp e_p + D[k]
-        clipped, D[k] = fd D[k-1] + gd (e_d - e_d[k-1]); the update I[k] = I[k-1] + ki T e_i, corrected
-        for anti-windup (clamping: 0 while v is beyond a limit and ki T e_i pushes it on; back-calculation:
-        + kb T (clip(v) - v)), D[k] and e_d. The update reads the output's w1..w3 (computed again there
-        when the output reads no input: kp = ki = kd = 0)."""
+        """The sampled form, z = [I[k-1], D[k-1], e_d[k-1]], written as the state-space form linearize
+        gives: the output v = C z + D e, the past's part C z = I[k-1] + fd D[k-1] - gd e_d[k-1] and the
+        present error's, (ki T + kp + gd) e (one gain per error with setpoint weighting), clipped. On a
+        chip the past's part is computed before the sample comes (gflow/deploy/phases.py), so the
+        sample meets one product and one sum before the output goes out, the computational delay
+        Astrom and Wittenmark (Computer-Controlled Systems, 3rd ed., sec. 9.2) say to keep short that way.
+        The update: I[k] = I[k-1] + ki T e_i, corrected for anti-windup (clamping: 0 while v is beyond a
+        limit and ki T e_i pushes it on; back-calculation: + kb T (clip(v) - v)); D[k] = fd D[k-1] + gd
+        (e_d - e_d[k-1]); e_d. The update reads the output's v (w3) and errors (computed again there when
+        the output reads no input: kp = ki = kd = 0)."""
         if p.setpoint_weighting:
             errors = [f"w5 = {w.lit(p.b)} * u0 - u1", "w6 = u0 - u1", f"w7 = {w.lit(p.c)} * u0 - u1"]
             ep, ei, ed = "w5", "w6", "w7"
+            present = f"{w.lit(p.kp)} * w5 + {w.lit(p.kiT)} * w6 + {w.lit(p.gd)} * w7"
         else:
             errors, ep, ei, ed = [], "u0", "u0", "u0"
+            present = f"{w.lit(p.kp + p.kiT + p.gd)} * u0"
         lo, hi = w.lit(p.lo), w.lit(p.hi)
         clip = f"{lo} if w3 < {lo} else {hi} if w3 > {hi} else w3"
-        body = errors + [f"w1 = {w.lit(p.kiT)} * {ei}", f"w2 = {w.lit(p.fd)} * x1 + {w.lit(p.gd)} * ({ed} - x2)",
-                         f"w3 = x0 + w1 + {w.lit(p.kp)} * {ep} + w2"]
+        output = errors + [f"w8 = x0 + {w.lit(p.fd)} * x1 - {w.lit(p.gd)} * x2", f"w3 = w8 + {present}"]
+        parts = [f"w1 = {w.lit(p.kiT)} * {ei}", f"w2 = {w.lit(p.fd)} * x1 + {w.lit(p.gd)} * ({ed} - x2)"]
         fed = p.has_p or p.has_d or p.has_i
         if fed:
-            out = body + [f"y0 = {clip}" if p.limited else "y0 = w3"]
+            out = output + [f"y0 = {clip}" if p.limited else "y0 = w3"]
         else:  # no gain: the output is the held integral
             out = [f"y0 = {clip.replace('w3', 'x0')}" if p.limited else "y0 = x0"]
         if p.mode == "clamping":
@@ -197,8 +204,9 @@ class PID(KernelMethods, Block):
             step = f"w4 = w1 + {w.lit(p.kb * p.T)} * (({clip}) - w3)"
         else:
             step = "w4 = w1"
-        again = [] if fed else body
-        return Kernel(output=tuple(out), update=tuple(again + [step, "zn0 = x0 + w4", "zn1 = w2", f"zn2 = {ed}"]))
+        again = [] if fed else output
+        return Kernel(output=tuple(out), update=tuple(again + parts + [step, "zn0 = x0 + w4", "zn1 = w2",
+                                                                       f"zn2 = {ed}"]))
 
     def linearize(self, p):
         """Unclipped (A, B, C, D); inputs (u) or (r, ym); discrete matrices in the sampled form."""

@@ -63,7 +63,10 @@ def test_the_split_tick_computes_what_the_tick_in_one_piece_computes(which, tmp_
     assert "static void gf_prepare(void) {\n}" not in split.c_source  # something is prepared ahead
     assert "if (!gf_ready) gf_prepare();" not in whole.c_source
     prepare = split.c_source[split.c_source.index("static void gf_prepare"):split.c_source.index("void gf_output")]
-    assert re.search(r"w\d+_100 = ", prepare)  # a part of a statement the counts reach, computed ahead
+    if which == "continuous_pid_tustin":  # a part of a statement the counts reach, computed ahead
+        assert re.search(r"w\d+_100 = ", prepare)
+    else:  # the sampled PID's past part: a statement of its own
+        assert "/* pid: pid */" in prepare
     a, b = HostModel(split), HostModel(whole)
     rng = np.random.default_rng(3)
     counts = np.clip(np.cumsum(rng.integers(-6, 7, 3000)) + 480, 0, 1023)
