@@ -40,7 +40,7 @@ BEAM_NUM, BEAM_A1, BEAM_A0 = 337.5, 8.1, 5994.0
 CAL_MM = (0.0, 0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0)
 CAL_V = (0.93, 0.976, 1.4, 1.9, 2.2, 2.33, 2.38, 2.43, 2.45, 2.46, 2.48, 2.49, 2.51)
 ADCS = ("simavr", "ideal")
-WRITE_CYCLES = 3370  # gflow_deployed on simavr: the duties written, cycles after the tick is due (see above)
+WRITE_CYCLES = 2684  # gflow_deployed on simavr: the duties written, cycles after the tick is due (see above)
 SIMULATED_CHIP = {"adc_lead_s": 1792 / 16e6, "latency_s": WRITE_CYCLES / 16e6}
 
 

@@ -154,7 +154,9 @@ def test_a_silent_host_stops_the_board_when_the_entry_says_stop(chip):
     assert set(sim.wait_duties({9: 0, 10: 0}, timeout_s=3.0).values()) == {0}
     with DeployedBoard.open(sim.port) as again:
         st = again.status()
-        assert st.state == "stopped: the host fell silent" and st.ticks >= 200
+        # it regulated for the 200 ms from the start frame, less the start's own set-up (a conversion,
+        # the timer's reset): 200 ticks at 1 kHz, give or take the tick in which the timeout fell
+        assert st.state == "stopped: the host fell silent" and st.ticks >= 198
 
 
 def test_a_silent_host_leaves_the_loop_running_when_the_entry_says_keep(chip):
