@@ -6,9 +6,11 @@ cycles avr-libc's float routines take (COSTS: estimates of avr-libc's fplib, eac
 side of its range, so the estimate bounds the tick from above). The tick fits when the model's
 cycles plus the firmware's own (FIRMWARE) stay below UTILIZATION of the period, the rest left to
 the serial link. Measured against gflow_deployed on simavr (the harness's tick marks, ~2,000
-ticks at 1 kHz): diagrams/maglev_pid_deployed.yaml (a sampled PID with limits, the Hall table)
-min 5,931, mean 6,440, max 6,732 cycles, estimated 7,148 (6 % above the longest); the continuous
-maglev PID discretized by tustin, min 5,492, mean 6,068, max 6,361, estimated 6,706 (5 % above).
+ticks at 1 kHz, a 2 s run): diagrams/maglev_pid_deployed.yaml (a sampled PID with limits, the
+Hall table) min 4,812, mean 5,155, max 6,757 cycles (the max with the interrupts that land in a
+tick), estimated 6,446; the continuous maglev PID discretized by tustin, min 4,217, mean 4,340,
+max 5,652, estimated 5,526. to_write estimates the cycles to the duties' write the same way:
+3,374 and 3,264 against 2,687 and 2,387 measured (means; min 2,472 and 2,333).
 Flash and RAM are estimated the same way (FLASH_PER_OP bytes of code per operation, the float
 routines once, four bytes per float).
 """
@@ -28,9 +30,11 @@ COSTS = {           # cycles per operation, avr-libc (call, arguments in registe
     "add": 110, "mul": 160, "div": 490, "cmp": 60, "select": 6, "neg": 6, "abs": 10, "floor": 110,
     "sin": 1700, "cos": 1700, "convert": 80, "load": 8, "store": 8,
 }
-# gflow_deployed's own share of a tick (B2's firmware): the interrupt, a channel's stored count (the
-# conversion runs in the ADC before the tick), analogWrite per pin, a logged value into the row
-FIRMWARE = {"interrupt": 150, "adc_channel": 60, "pwm_pin": 100, "log_value": 12}
+# gflow_deployed's own share of a tick: the interrupt, a channel's stored count (the conversion runs
+# in the ADC before the tick), a duty into Timer1's compare register (D9, D10) or by analogWrite
+# (D5, D6: Timer0's), a logged value into the row
+FIRMWARE = {"interrupt": 150, "adc_channel": 60, "pwm_compare": 12, "pwm_analogwrite": 160, "log_value": 12}
+COMPARE_PINS = (9, 10)
 LIBM_FLASH = {"add": 420, "mul": 300, "div": 320, "cmp": 110, "floor": 160, "sin": 900, "cos": 900,
               "convert": 260}
 FLASH_PER_OP = 22   # bytes: loading two floats into registers, the call, storing the result
@@ -98,21 +102,24 @@ def count(lines) -> Counter:
     return ops
 
 
-def to_write(lines, *, n_adc: int, n_pwm: int) -> int:
+def _pwm(pins) -> int:
+    return sum(FIRMWARE["pwm_compare" if p in COMPARE_PINS else "pwm_analogwrite"] for p in pins)
+
+
+def to_write(lines, *, n_adc: int, pins) -> int:
     """Cycles from the tick's start to its duties written: the interrupt, the counts in, the
     statements before the write (gflow.deploy.phases), the duties' conversions and writes."""
-    ops = count(lines) + Counter(convert=n_adc + n_pwm)
-    return (FIRMWARE["interrupt"] + FIRMWARE["adc_channel"] * n_adc + FIRMWARE["pwm_pin"] * n_pwm
+    ops = count(lines) + Counter(convert=n_adc + len(pins))
+    return (FIRMWARE["interrupt"] + FIRMWARE["adc_channel"] * n_adc + _pwm(pins)
             + sum(COSTS.get(k, COSTS["add"]) * v for k, v in ops.items()))
 
 
-def estimate(lines, *, n_adc: int, n_pwm: int, n_log: int, n_state: int, n_param: int, n_table: int,
+def estimate(lines, *, n_adc: int, pins, n_log: int, n_state: int, n_param: int, n_table: int,
              n_locals: int, extra: Counter | None = None) -> Estimate:
     """The tick's cost from its statements and the glue around them (extra: the glue's operations)."""
     ops = count(lines) + (extra or Counter())
     model = sum(COSTS.get(k, COSTS["add"]) * v for k, v in ops.items())
-    firmware = (FIRMWARE["interrupt"] + FIRMWARE["adc_channel"] * n_adc + FIRMWARE["pwm_pin"] * n_pwm
-                + FIRMWARE["log_value"] * n_log)
+    firmware = FIRMWARE["interrupt"] + FIRMWARE["adc_channel"] * n_adc + _pwm(pins) + FIRMWARE["log_value"] * n_log
     arith = sum(v for k, v in ops.items() if k not in ("load", "store", "select"))
     flash = FLASH_FIXED + FLASH_PER_OP * arith + sum(LIBM_FLASH.get(k, 0) for k in ops)
     ram = RAM_FIXED + 4 * (n_log + 2 * n_state + n_param + n_table) + STACK_PER_LOCAL * n_locals

@@ -251,10 +251,10 @@ def _render(checked, parts: dict[int, Part], seq: list[int], rate: float, slots:
     all_lines = [ln for i in seq for ln in parts[i].kernel.output + parts[i].kernel.derivative]
     extra = Counter(convert=len(adc) + len(pins) + (2 if uses_t else 0), div=1 if uses_t else 0,
                     store=len(log) + n_x)
-    est = cycles.estimate(all_lines, n_adc=len(adc), n_pwm=len(pins), n_log=len(log), n_state=n_x,
+    est = cycles.estimate(all_lines, n_adc=len(adc), pins=pins, n_log=len(log), n_state=n_x,
                           n_param=len(slots), n_table=sum(int(t.split("[")[1].split("]")[0]) for t in tables),
                           n_locals=len(local), extra=extra)
-    write = cycles.to_write([st.kernel for st in split.before if st.kernel], n_adc=len(adc), n_pwm=len(pins))
+    write = cycles.to_write([st.kernel for st in split.before if st.kernel], n_adc=len(adc), pins=pins)
     summary = [p.summary for i in seq if (p := parts[i]).summary]
     summary.append(f"tick: {dz.rate_text(rate)}, {len(seq)} blocks, {n_x} states, {len(slots)} tunable values, "
                    f"{len(adc)} ADC channel{'s' if len(adc) != 1 else ''} in, {len(pins)} PWM pin"
