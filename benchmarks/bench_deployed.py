@@ -30,7 +30,7 @@ from gflow.metrics import step_metrics  # noqa: E402
 
 STOP = 2.0
 DEPLOYED = REPO / "diagrams" / "maglev_pid_deployed.yaml"
-ADC_LEAD_CYCLES = 1664 + 600  # gflow_deployed starts the conversion this early (GFD_ADC_CYCLES + GFD_ADC_MARGIN)
+ADC_LEAD_CYCLES = 28 * 64  # gflow_deployed starts the conversion this early (1664 + 128 cycles in Timer2 counts)
 
 
 def cli(*argv) -> subprocess.CompletedProcess:
