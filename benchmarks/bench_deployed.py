@@ -6,7 +6,7 @@ LINX at 100 Hz (the loop on the host, --target hardware), all on the
 simulated ATmega328P with the beam on its pins. Prints the step metrics, the tick's cycles and
 the image's size; writes docs/deploy.png.
 
-    python benchmarks/bench_deployed.py            # about 30 s (two 2 s runs in real time)
+    python benchmarks/bench_deployed.py            # about 15 s (the chip runs unthrottled)
 
 Needs the AVR toolchain and simavr (firmware/README.md).
 """
@@ -88,6 +88,19 @@ def sample_to_actuation(report: str) -> str:
             f"written): min {lo / 16:.0f} / mean {mean / 16:.0f} / max {hi / 16:.0f} us")
 
 
+def sampled_loop():
+    """The textbook 1 kHz sampled loop, no quantization, no delay (python-control): the printed PID by
+    Tustin (n 1e4, as maglev_pid.yaml), the beam by ZOH, closed; the step to 0.5 mm at 0.1 s."""
+    import control
+    s = control.tf("s")
+    C = control.sample_system(6.55 + 149.36 / s + 0.022 * s / (1 + s / 1e4), 1e-3, method="tustin")
+    P = control.sample_system(control.tf([337.5], [1.0, 8.1, 5994.0]), 1e-3, method="zoh")
+    k = np.arange(int(round((STOP - 0.1) * 1000)) + 1)
+    _, y = control.step_response(control.feedback(C * P, 1), k * 1e-3)
+    t = np.concatenate([np.arange(100) * 1e-3, 0.1 + k * 1e-3])
+    return t, np.concatenate([np.zeros(100), 0.5 * np.asarray(y).ravel()])
+
+
 def twin_run(tmp: Path):
     """gflow's own simulation of the deployed diagram, its plant's output logged too."""
     text = DEPLOYED.read_text().replace("log: [ref.y, beam.y, pid.y, beam/pwm.y]",
@@ -126,6 +139,7 @@ def main() -> None:
                   "gflow's simulation of the deployed model (hostsim)": (sim["t"], sim["y_mm"]),
                   "plain simulation of the deployed diagram (twin)": twin_run(tmp)}
         log, report = deployed_run(tmp)
+        textbook = sampled_loop()
         t, measured = log["t"], log["beamy_mm"]
         traces["on the simulated chip, 1 kHz (--target deployed)"] = (t, log["simbeam_y_mm"])
         traces["through LINX at 100 Hz (--target hardware)"] = linx_run(tmp)
@@ -135,7 +149,7 @@ def main() -> None:
     print("\n".join(sample_by_sample(log, sim)))
     print(f"{'run':52s} {'final mm':>9s} {'overshoot':>10s} {'rise':>7s} {'settle 2 %':>11s} {'settle 5 %':>11s}"
           f" {'last 0.5 s: min..max':>22s}")
-    for name, (tt, yy) in traces.items():
+    for name, (tt, yy) in {**traces, "sampled loop, 1 kHz, ideal (python-control)": textbook}.items():
         last = yy[tt > STOP - 0.5]
         m2, final = metrics(tt, yy, 0.02)
         m5, _ = metrics(tt, yy, 0.05)
