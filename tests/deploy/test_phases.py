@@ -47,15 +47,41 @@ def test_the_duties_cone_before_the_write_the_counts_free_part_ahead_the_rest_af
     assert [s.target for s in split.after] == ["s4_0", "w5_0"]
 
 
+LEAD_LAG = """gflow: 1
+name: lead_lag_deployed
+simulation: {stop: 1.0, solver: rk4, step: 1.0e-4}
+blocks:
+  ref:  {type: sine, amplitude: 0.2, frequency: 2.0, offset: 0.3}
+  err:  {type: sum, signs: "+-"}
+  ll:   {type: lead_lag, kc: 11.0, lead_zero: -180.0, lead_pole: -750.0, lag_zero: -0.001, lag_pole: -0.0001}
+  lim:  {type: saturation, lower: -12.0, upper: 12.0}
+  beam: {type: subsystem, diagram: parts/beam_rig_sim_1khz.yaml,
+         hardware: {type: subsystem, diagram: parts/beam_rig_nano_1khz.yaml}}
+wires: [ref -> err.u1, beam.y -> err.u2, err -> ll, ll -> lim, lim -> beam.u]
+log: [ref.y, beam.y, lim.y, beam/pwm.y]
+"""
+
+
+def lead_lag_diagram(tmp_path: Path) -> Path:
+    """The paper's lead-lag (discretized by Tustin on the chip) after a sine reference, on the rig at 1 kHz."""
+    (tmp_path / "parts").mkdir(exist_ok=True)
+    for name in ("beam_rig_sim_1khz.yaml", "beam_rig_nano_1khz.yaml"):
+        (tmp_path / "parts" / name).write_text((ROOT / "diagrams/parts" / name).read_text())
+    path = tmp_path / "lead_lag.yaml"
+    path.write_text(LEAD_LAG)
+    return path
+
+
 def _one_piece(stmts, duties):
     return phases.Phases([], list(stmts) + list(duties), [])
 
 
-@pytest.mark.parametrize("which", ["maglev_pid_deployed", "continuous_pid_tustin"])
+@pytest.mark.parametrize("which", ["maglev_pid_deployed", "continuous_pid_tustin", "lead_lag_sine"])
 def test_the_split_tick_computes_what_the_tick_in_one_piece_computes(which, tmp_path, monkeypatch):
     from gflow.deploy.hostsim import HostModel
-    path = str(ROOT / "diagrams/maglev_pid_deployed.yaml") if which == "maglev_pid_deployed" \
-        else str(rig_diagram(tmp_path))
+    path = {"maglev_pid_deployed": lambda: str(ROOT / "diagrams/maglev_pid_deployed.yaml"),
+            "continuous_pid_tustin": lambda: str(rig_diagram(tmp_path)),
+            "lead_lag_sine": lambda: str(lead_lag_diagram(tmp_path))}[which]()
     split = deploy(path)
     with monkeypatch.context() as m:
         m.setattr(phases, "split", _one_piece)
@@ -63,10 +89,12 @@ def test_the_split_tick_computes_what_the_tick_in_one_piece_computes(which, tmp_
     assert "static void gf_prepare(void) {\n}" not in split.c_source  # something is prepared ahead
     assert "if (!gf_ready) gf_prepare();" not in whole.c_source
     prepare = split.c_source[split.c_source.index("static void gf_prepare"):split.c_source.index("void gf_output")]
-    if which == "continuous_pid_tustin":  # a part of a statement the counts reach, computed ahead
-        assert re.search(r"w\d+_100 = ", prepare)
-    else:  # the sampled PID's past part: a statement of its own
+    if which == "maglev_pid_deployed":  # the sampled PID's past part: a statement of its own
         assert "/* pid: pid */" in prepare
+    else:  # a part of a statement the counts reach, computed ahead
+        assert re.search(r"w\d+_100 = ", prepare)
+    if which == "lead_lag_sine":
+        assert "sinf(" in prepare
     a, b = HostModel(split), HostModel(whole)
     rng = np.random.default_rng(3)
     counts = np.clip(np.cumsum(rng.integers(-6, 7, 3000)) + 480, 0, 1023)
