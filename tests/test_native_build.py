@@ -130,3 +130,38 @@ def test_an_unwritable_cache_is_a_build_error(counted, monkeypatch, tmp_path):
     monkeypatch.setenv("GFLOW_CACHE_DIR", str(blocker / "cache"))
     with pytest.raises(build.BuildError, match="GFLOW_CACHE_DIR"):
         build.load(_source("nowhere"))
+
+
+def test_the_cache_keeps_its_most_recently_used_libraries(counted, monkeypatch, tmp_path):
+    """Beyond the limit a new build drops the least recently used libraries (and their sources) down
+    to 80 % of it; a library used since is kept, and a dropped one is built again when asked for."""
+    from gflow.native import cache
+    monkeypatch.setattr(cache, "LIBRARIES", 5)
+    paths = []
+    for k in range(5):
+        paths.append(build.build(_source(f"lib{k}" + "x" * k)))
+        os.utime(paths[-1], (1000.0 + k, 1000.0 + k))  # built long ago, in this order
+    monkeypatch.setattr(build, "_loaded", {})
+    build.load(_source("lib0"))  # the oldest, used now
+    assert counted() == 5
+    build.build(_source("new one"))  # the sixth: 4 are kept (80 % of 5), the oldest unused dropped
+    left = sorted(p.name for p in (tmp_path / "cache").glob("gf_*.so"))
+    assert len(left) == 4 and paths[0].name in left and paths[1].name not in left and paths[2].name not in left
+    assert not paths[1].with_suffix(".c").exists() and paths[0].with_suffix(".c").exists()
+    monkeypatch.setattr(build, "_loaded", {})
+    assert build.load(_source("lib1x")).gf_answer() == 5 and counted() == 7  # built again
+
+
+def test_the_image_cache_keeps_its_most_recently_used_images(tmp_path):
+    from gflow.native import cache
+    root = tmp_path / "deployed"
+    (root / "avr").mkdir(parents=True)  # the shared core build: never dropped
+    names = [f"{k:016x}" for k in range(6)]
+    for k, name in enumerate(names):
+        (root / name / "out").mkdir(parents=True)
+        os.utime(root / name, (2000.0 + k, 2000.0 + k))
+    cache.touch(root / names[0])
+    dropped = cache.prune_images(root, most=5)
+    assert sorted(p.name for p in dropped) == names[1:3]
+    assert sorted(p.name for p in root.iterdir()) == sorted(["avr", names[0], *names[3:]])
+    assert cache.prune_images(root, most=5) == []  # within the limit: nothing

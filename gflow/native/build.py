@@ -4,7 +4,8 @@
 gcc or clang on PATH; None when there is none). `load(source)` compiles the source with
 FLAGS (no -ffast-math or -fno-math-errno: libm's semantics are the Python path's), caches the
 library under sha256(source, compiler identity, flags) in `cache_dir()`, and loads it: a
-second load of the same source, in this process or another, compiles nothing. Each build
+second load of the same source, in this process or another, compiles nothing (the cache keeps
+its 1,000 most recently used libraries: gflow.native.cache). Each build
 writes to temporary files in the cache directory and renames them into place, so processes
 building the same source at once each get a whole library. A failing compile raises
 BuildError with the compiler's stderr.
@@ -23,6 +24,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from ..errors import GflowError
+from . import cache
 
 FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off")
 LIBS = ("-lm",)
@@ -132,6 +134,7 @@ def build(source: str, cmd: list[str] | None = None) -> Path:
         raise BuildError("no C compiler found (set CC, or install cc, gcc or clang)")
     lib = library_path(source, cmd)
     if lib.exists():
+        cache.touch(lib)
         return lib
     try:
         lib.parent.mkdir(parents=True, exist_ok=True)
@@ -157,6 +160,7 @@ def build(source: str, cmd: list[str] | None = None) -> Path:
     finally:
         if os.path.exists(tmp_so):
             os.unlink(tmp_so)
+    cache.prune_libraries(lib.parent)
     return lib
 
 
@@ -169,5 +173,12 @@ def load(source: str) -> ctypes.CDLL:
     with _lock:
         lib = _loaded.get(k)
         if lib is None:
-            lib = _loaded[k] = ctypes.CDLL(str(build(source, cmd)))
+            path = build(source, cmd)
+            try:
+                lib = ctypes.CDLL(str(path))
+            except OSError:
+                if path.exists():
+                    raise
+                lib = ctypes.CDLL(str(build(source, cmd)))  # another process pruned it just now
+            _loaded[k] = lib
         return lib
