@@ -67,7 +67,9 @@ class Phases:
 
 
 def split(stmts: list[Stmt], duties: list[Stmt]) -> Phases:
-    """stmts: gf_output's statements in order; duties: the `pwm[k] = ...` statements (they end it)."""
+    """stmts: gf_output's statements in order; duties: the `pwm[k] = ...` statements (they end it).
+    A statement before the write gives the largest parts of its expression that no count reaches
+    to statements of their own, ahead (_hoist)."""
     by_target = {s.target: s for s in stmts}
     reached: set[str] = set()  # targets that the counts reach
     for s in stmts:
@@ -129,7 +131,7 @@ def _hoist(st: Stmt, reached: set[str], hoisted: list[Stmt]) -> Stmt:
                 elif isinstance(value, list) and any(v is node for v in value):
                     setattr(parent, fld, [new if v is node else v for v in value])
 
-    if free(tree.value):  # the whole statement is free: its reads were reached after all (not here)
+    if free(tree.value):  # not for a statement before the write (it reads what the counts reach); kept whole
         return st
     kernel = ast.unparse(tree)
     if kernel == st.kernel:
