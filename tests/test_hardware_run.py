@@ -20,6 +20,7 @@ import sys
 import textwrap
 import threading
 import time
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -532,12 +533,21 @@ def test_hardware_blocks_of_two_rates_talk_on_their_own_ticks(tmp_path):
     # each write is the duty of the ramp at a 30 ms hit (10 V/s * 0.03 k on 12 V, 255 steps), in
     # order; a tick the loaded machine skipped skips its write, so most hits, not all, are seen
     duties = [w[9] for w in writes]
-    want = [int(math.floor(255 * min(10.0 * 0.03 * k / 12.0, 1.0) + 0.5)) for k in range(21)]
-    assert duties[0] == 0 and all(d in want for d in duties) and duties == sorted(duties)
+    want = [_duties(Fraction(3, 10) * k, 12) for k in range(21)]
+    assert duties[0] == 0 and all(any(d in w for w in want) for d in duties) and duties == sorted(duties)
     # the writes are those of the 30 ms hits among the ticks that ran (a skipped tick writes nothing;
     # under load the tick after a write, which is the longest, is the one most often skipped)
     ticks = np.round(rt.result.t[np.isfinite(rt.result.extra["t_actual"])] / 0.01).astype(int)
-    assert duties == [want[k // 3] for k in ticks if k % 3 == 0]
+    hits = [want[k // 3] for k in ticks if k % 3 == 0]
+    assert len(duties) == len(hits) and all(d in w for d, w in zip(duties, hits))
+
+
+def _duties(volts: Fraction, supply: float) -> set[int]:
+    """The duty round(255 min(|u|/supply, 1)) of an exact command: one value, or at a tie (x.5) the two
+    either side (the command reaches the block as a float, a hair above or below the tie)."""
+    x = min(Fraction(255) * abs(volts) / Fraction(supply), Fraction(255)) + Fraction(1, 2)
+    d = math.floor(x)
+    return {d, d - 1} if x == d and d > 0 else {d}
     assert len(duties) >= 7  # of 21 hits; the equality above is the check, this that there is something to check
     assert sets[-1][9] == 0
 
