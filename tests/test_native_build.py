@@ -165,3 +165,17 @@ def test_the_image_cache_keeps_its_most_recently_used_images(tmp_path):
     assert sorted(p.name for p in dropped) == names[1:3]
     assert sorted(p.name for p in root.iterdir()) == sorted(["avr", names[0], *names[3:]])
     assert cache.prune_images(root, most=5) == []  # within the limit: nothing
+
+
+def test_the_cache_never_drops_what_was_used_within_the_grace(tmp_path):
+    """A simulated chip runs its image's ELF from the cache while other runs build: an entry used in
+    the last hour stays, however full the cache."""
+    from gflow.native import cache
+    root = tmp_path / "deployed"
+    names = [f"{k:016x}" for k in range(8)]
+    for k, name in enumerate(names):
+        (root / name).mkdir(parents=True)
+        if k < 2:
+            os.utime(root / name, (3000.0 + k, 3000.0 + k))  # long unused; the rest just built
+    assert sorted(p.name for p in cache.prune_images(root, most=4)) == names[:2]
+    assert sorted(p.name for p in root.iterdir()) == names[2:]

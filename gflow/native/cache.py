@@ -3,20 +3,24 @@
 gflow.native.build caches one compiled library (and its source) per generated C source, and
 gflow.deploy.image one folder per deployed image; a use of an entry touches it (its mtime), and
 a cache that gains an entry beyond its limit drops its least recently used ones down to
-KEEP of the limit, so a busy cache is not pruned at every build. What is dropped is only ever a
-build product: the next use of it compiles it again. A library dropped while another process
-is about to load it is built again there (gflow.native.build.load).
+KEEP of the limit, so a busy cache is not pruned at every build, but never one used in the last
+GRACE_S: another process may be running it (a simulated chip loads its image's ELF, a long
+session keeps a library's path). What is dropped is only ever a build product: the next use of
+it compiles it again. A library dropped while another process is about to load it is built
+again there (gflow.native.build.load).
 """
 
 from __future__ import annotations
 
 import os
 import shutil
+import time
 from pathlib import Path
 
 LIBRARIES = 1000   # compiled libraries (about 50 kB each with their source)
 IMAGES = 32        # deployed images (about 300 kB each)
 KEEP = 0.8         # what a prune leaves, of the limit
+GRACE_S = 3600.0   # an entry used this recently is never dropped
 
 
 def touch(path: Path) -> None:
@@ -29,7 +33,8 @@ def touch(path: Path) -> None:
 
 def prune(entries: list[Path], most: int) -> list[Path]:
     """Drop the least recently used of entries (files, or folders) when there are more than most,
-    down to KEEP * most; the ones dropped (those that could not be are kept, silently)."""
+    down to KEEP * most, none used in the last GRACE_S; the ones dropped (those that could not be
+    are kept, silently)."""
     if len(entries) <= most:
         return []
     dated = []
@@ -39,8 +44,11 @@ def prune(entries: list[Path], most: int) -> list[Path]:
         except OSError:
             continue  # gone already (another process pruned it)
     dated.sort()
+    recent = time.time() - GRACE_S
     dropped = []
-    for _, _, p in dated[:max(len(dated) - int(KEEP * most), 0)]:
+    for used, _, p in dated[:max(len(dated) - int(KEEP * most), 0)]:
+        if used > recent:
+            break  # in use, and so is every later one
         try:
             shutil.rmtree(p) if p.is_dir() else p.unlink()
             dropped.append(p)
