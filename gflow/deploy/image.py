@@ -22,7 +22,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..native import cache
+from ..native import cache as build_cache
 
 FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
 SKETCH = "gflow_deployed"
@@ -105,9 +105,9 @@ def build(header: str, source: str, *, quiet: bool = True, cache: Path | None = 
             (model_dir / "model.c").write_text(source)
             line = _make(model_dir, out, root / "avr", quiet)
             (where / "size.txt").write_text(line + "\n")
-            cache.prune_images(root)
+            build_cache.prune_images(root)
         else:
-            cache.touch(where)
+            build_cache.touch(where)
         line = (where / "size.txt").read_text().strip()
     m = SIZE.search(line)
     if not m:
