@@ -59,6 +59,7 @@
 #define REG_OCR0A 0x47
 #define REG_OCR0B 0x48
 #define REG_TCCR1A 0x80
+#define REG_TCCR1B 0x81
 #define REG_OCR1AL 0x88
 #define REG_OCR1BL 0x8A
 #define REG_TCCR2A 0xB0
@@ -151,6 +152,7 @@ typedef struct {
   double last_record_s;
   double beam_y, beam_v;  /* displacement (mm) and its rate (mm/s) */
   avr_cycle_count_t beam_cycle;  /* the cycle the beam's state is at */
+  int pwm_wave;          /* --pwm-wave: D9/D10's coil voltage is Timer1's waveform, not the duty */
   double coil_v;
   uint16_t ubrr;
   int uart_on;
@@ -342,9 +344,11 @@ static void beam_derivative(double y, double v, double u, double* dy, double* dv
 }
 
 /* One RK4 step of the beam with the coil voltage held over the step. */
+static int coil_duty(int i);
+
 static void beam_step(double dt) {
   int ia = pwm_index(H.beam_pin_a), ib = pwm_index(H.beam_pin_b);
-  double u = H.supply_v * (double)(H.duty[ia] - H.duty[ib]) / 255.0;
+  double u = H.supply_v * (double)(coil_duty(ia) - coil_duty(ib)) / 255.0;
   H.coil_v = u;
   double y = H.beam_y, v = H.beam_v;
   double k1y, k1v, k2y, k2v, k3y, k3v, k4y, k4v;
@@ -371,6 +375,104 @@ static void beam_advance_to(avr_cycle_count_t cycle) {
   H.beam_cycle = cycle;
 }
 
+/* ---- Timer1's waveform (--pwm-wave) ----------------------------------------------------
+ * By default the coil sees a pin's duty as a voltage from the cycle it is written (the PWM's
+ * average, at once). With --pwm-wave, D9 and D10 (OC1A, OC1B) in Timer1's 8-bit phase-correct
+ * mode (WGM13:0 = 1, the Arduino core's and gflow_deployed's) drive the coil with the
+ * waveform a real ATmega328P makes: the timer counts 0..255 and back (510 counts a period at
+ * the prescaler's rate, tracked here from TCCR1B's writes), a compare output is high while the
+ * count is below its compare value (cleared at the match counting up, set at it counting
+ * down), and a compare value written takes effect at TOP (the double buffer of the PWM modes).
+ * The beam moves to each edge and each TOP; other modes and pins keep the duty. */
+#define T1_PERIOD 510
+static const unsigned T1_PRESCALER[8] = {0, 1, 8, 64, 256, 1024, 0, 0}; /* CS12:0 (6, 7: external: none) */
+
+static struct {
+  avr_cycle_count_t ref;   /* the cycle `phase` holds at */
+  uint64_t phase;          /* cycles into the period at ref */
+  unsigned prescaler;      /* 0: stopped */
+  int ocr[2];              /* the compare values in force (taken at TOP): OC1A, OC1B */
+  int armed;               /* an event timer is registered */
+} T1;
+
+static int t1_pwm_mode(void) {
+  const uint8_t* d = H.avr->data;
+  return (d[REG_TCCR1A] & 3) == 1 && (d[REG_TCCR1B] & 0x18) == 0; /* WGM13:0 = 0001 */
+}
+
+static uint64_t t1_phase(avr_cycle_count_t now) {
+  if (T1.prescaler == 0) return T1.phase;
+  return (T1.phase + (now - T1.ref)) % ((uint64_t)T1_PERIOD * T1.prescaler);
+}
+
+/* The compare output's level at count n of the period (0..509) for compare value c. */
+static int t1_high(unsigned n, int c) { return (int)n < c || (int)n >= T1_PERIOD - c; }
+
+static int t1_level(int which, avr_cycle_count_t now) {
+  if (T1.prescaler == 0) return T1.ocr[which] >= 255;
+  return t1_high((unsigned)(t1_phase(now) / T1.prescaler), T1.ocr[which]);
+}
+
+/* What the coil sees of PWM pin i: its duty, or (--pwm-wave, D9/D10 driven by Timer1's
+ * phase-correct PWM) 255 or 0 by the waveform's level now. */
+static int coil_duty(int i) {
+  const pwm_pin_t* p = &PWM_PINS[i];
+  if (!H.pwm_wave || p->tccra != REG_TCCR1A || !t1_pwm_mode() ||
+      !(H.avr->data[p->tccra] & (1u << p->com_bit)))
+    return H.duty[i];
+  return t1_level(p->ocr == REG_OCR1AL ? 0 : 1, H.beam_cycle) ? 255 : 0;  /* the level since the last event */
+}
+
+/* The next count at which a level changes or TOP comes, after count n. */
+static unsigned t1_next_count(unsigned n) {
+  unsigned best = T1_PERIOD + 255; /* the next period's TOP */
+  unsigned cand[5] = {255, (unsigned)T1.ocr[0], (unsigned)(T1_PERIOD - T1.ocr[0]), (unsigned)T1.ocr[1],
+                      (unsigned)(T1_PERIOD - T1.ocr[1])};
+  for (int k = 0; k < 5; ++k) {
+    unsigned c = cand[k] % T1_PERIOD;
+    unsigned at = c > n ? c : c + T1_PERIOD;
+    if (at < best) best = at;
+  }
+  return best;
+}
+
+static avr_cycle_count_t on_t1_event(struct avr_t* avr, avr_cycle_count_t when, void* param);
+
+static void t1_schedule(avr_cycle_count_t now) {
+  if (T1.armed) avr_cycle_timer_cancel(H.avr, on_t1_event, NULL);
+  T1.armed = 0;
+  if (!H.pwm_wave || T1.prescaler == 0 || !t1_pwm_mode()) return;
+  uint64_t ph = t1_phase(now);
+  unsigned n = (unsigned)(ph / T1.prescaler);
+  uint64_t at = (uint64_t)t1_next_count(n) * T1.prescaler;
+  avr_cycle_timer_register(H.avr, (avr_cycle_count_t)(at - ph), on_t1_event, NULL);
+  T1.armed = 1;
+}
+
+/* An edge or TOP: the beam moves to it under the levels before it; at TOP the buffered compare
+ * values take effect. */
+static avr_cycle_count_t on_t1_event(struct avr_t* avr, avr_cycle_count_t when, void* param) {
+  (void)param;
+  beam_advance_to(when);
+  unsigned n = (unsigned)(t1_phase(when) / T1.prescaler);
+  if (n == 255) {
+    T1.ocr[0] = avr->data[REG_OCR1AL];
+    T1.ocr[1] = avr->data[REG_OCR1BL];
+  }
+  uint64_t ph = t1_phase(when);
+  return when + (avr_cycle_count_t)((uint64_t)t1_next_count((unsigned)(ph / T1.prescaler)) * T1.prescaler - ph);
+}
+
+/* TCCR1B written: the count goes on from where it is at the new prescaler's rate. */
+static void t1_retime(avr_cycle_count_t now) {
+  unsigned ps = T1_PRESCALER[H.avr->data[REG_TCCR1B] & 7];
+  if (ps == T1.prescaler) return;
+  uint64_t ph = t1_phase(now);
+  T1.phase = T1.prescaler ? (ph / T1.prescaler) * ps + (ph % T1.prescaler) * ps / T1.prescaler : 0;
+  T1.prescaler = ps;
+  T1.ref = now;
+}
+
 /* A write to a register a PWM pin's level depends on (compare register, timer control, port,
  * direction): the beam moves to this cycle under the old duty, then the new one is read. */
 static void on_pwm_register(struct avr_irq_t* irq, uint32_t value, void* param) {
@@ -379,15 +481,24 @@ static void on_pwm_register(struct avr_irq_t* irq, uint32_t value, void* param) 
   (void)param;
   beam_advance_to(H.avr->cycle);
   observe_pwm(sim_now_s());
+  if (H.pwm_wave) {
+    t1_retime(H.avr->cycle);
+    if (!t1_pwm_mode()) {  /* outside the PWM modes a compare value acts at once */
+      T1.ocr[0] = H.avr->data[REG_OCR1AL];
+      T1.ocr[1] = H.avr->data[REG_OCR1BL];
+    }
+    t1_schedule(H.avr->cycle);
+  }
 }
 
 static void watch_pwm_registers(void) {
-  uint16_t addrs[4 + 2 * NUM_PWM];
+  uint16_t addrs[5 + 2 * NUM_PWM];
   int n = 0;
   addrs[n++] = REG_DDRB;
   addrs[n++] = REG_PORTB;
   addrs[n++] = REG_DDRD;
   addrs[n++] = REG_PORTD;
+  addrs[n++] = REG_TCCR1B;
   for (int i = 0; i < NUM_PWM; ++i) {
     addrs[n++] = PWM_PINS[i].tccra;
     addrs[n++] = PWM_PINS[i].ocr;
@@ -573,6 +684,10 @@ static void on_chip_reset(void) {
   mark_depth = 0;
   if (H.beam_cycle > H.avr->cycle) H.beam_cycle = H.avr->cycle;
   avr_cycle_timer_register(H.avr, H.tick_cycles, on_tick, NULL);
+  T1.prescaler = 0;  /* the registers are back at their reset values: Timer1 stopped */
+  T1.phase = 0;
+  T1.ocr[0] = T1.ocr[1] = 0;
+  T1.armed = 0;      /* the reset cleared the cycle timers */
 }
 
 /* ---- Set-up ---------------------------------------------------------------------------- */
@@ -604,7 +719,10 @@ static void usage(FILE* out) {
           "  --duration S           stop after S simulated seconds (default: run until\n"
           "                         'quit', SIGTERM or SIGINT)\n"
           "  --vcc V                AVcc, the ADC reference (5.0)\n"
-          "  --tick-us US           observation and plant step (100)\n");
+          "  --tick-us US           observation and plant step (100)\n"
+          "  --pwm-wave             the coil sees D9/D10 as Timer1's phase-correct waveform (edges\n"
+          "                         at the compare matches, a compare value taken at TOP), not\n"
+          "                         the duty's average from its write\n");
 }
 
 static int parse_channel_arg(const char* arg, const char* flag, const char** rest) {
@@ -627,7 +745,7 @@ static void parse_args(int argc, char** argv) {
   enum {
     OPT_ELF = 1000, OPT_ADC, OPT_ADC_FILE, OPT_BEAM, OPT_BEAM_CHANNEL, OPT_BEAM_OFFSET,
     OPT_BEAM_PINS, OPT_SUPPLY, OPT_PWM_CSV, OPT_RECORD_PERIOD, OPT_UART_LOG, OPT_SPEED,
-    OPT_DURATION, OPT_VCC, OPT_TICK, OPT_TICK_CSV, OPT_HELP
+    OPT_DURATION, OPT_VCC, OPT_TICK, OPT_TICK_CSV, OPT_PWM_WAVE, OPT_HELP
   };
   static const struct option options[] = {
       {"elf", required_argument, 0, OPT_ELF},
@@ -646,6 +764,7 @@ static void parse_args(int argc, char** argv) {
       {"vcc", required_argument, 0, OPT_VCC},
       {"tick-us", required_argument, 0, OPT_TICK},
       {"tick-csv", required_argument, 0, OPT_TICK_CSV},
+      {"pwm-wave", no_argument, 0, OPT_PWM_WAVE},
       {"help", no_argument, 0, OPT_HELP},
       {0, 0, 0, 0}};
   int beam_channel = 0;
@@ -688,6 +807,7 @@ static void parse_args(int argc, char** argv) {
         if (H.tick_us < 1 || H.tick_us > 10000) die("--tick-us must be 1..10000");
         break;
       case OPT_TICK_CSV: H.tick_csv_path = optarg; break;
+      case OPT_PWM_WAVE: H.pwm_wave = 1; break;
       case OPT_HELP: usage(stdout); exit(0);
       default: usage(stderr); exit(2);
     }

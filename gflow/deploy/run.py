@@ -132,23 +132,27 @@ def decimation(rate_hz: float, n_log: int, baud: int = BAUD) -> int:
 
 
 def sim_options(url: str) -> dict:
-    """`sim?speed=0&pwm=PATH&step_us=N`: the simulated chip's pace (1 real time, 0 as fast as it goes),
-    where its PWM pins' CSV goes (default: a temporary file) and the beam's step (the harness's
-    --tick-us: the plant advances, sees the duties and sets A0's volts every N us; 100 by default)."""
+    """`sim?speed=0&pwm=PATH&step_us=N&pwm_wave=1`: the simulated chip's pace (1 real time, 0 as fast
+    as it goes), where its PWM pins' CSV goes (default: a temporary file), the beam's longest step
+    (the harness's --tick-us, 100 us by default; it also moves to each PWM write and conversion)
+    and whether the coil sees D9/D10 as Timer1's waveform (the harness's --pwm-wave; default: the
+    duty's average from its write)."""
     from urllib.parse import parse_qs
     query = parse_qs(url.partition("?")[2], keep_blank_values=True)
-    unknown = set(query) - {"speed", "pwm", "step_us"}
+    unknown = set(query) - {"speed", "pwm", "step_us", "pwm_wave"}
     try:
         speed = float(query.get("speed", ["1"])[-1])
     except ValueError:
         speed = -1.0
     step = query.get("step_us", [str(SIM_STEP_US)])[-1]
-    if unknown or not math.isfinite(speed) or speed < 0 or not step.isdigit() or not 1 <= int(step) <= 1000:
+    wave = query.get("pwm_wave", ["0"])[-1]
+    if unknown or not math.isfinite(speed) or speed < 0 or not step.isdigit() or not 1 <= int(step) <= 1000 \
+            or wave not in ("0", "1"):
         raise UsageError(f"gflow run: --device ...={url}: the simulated chip takes sim, sim?speed=X (X >= 0: "
-                         "1 real time, 0 as fast as it goes), &pwm=PATH and &step_us=N (the beam's step, 1..1000 "
-                         "us)\n  fix: e.g. --device nano=sim?speed=0")
+                         "1 real time, 0 as fast as it goes), &pwm=PATH, &step_us=N (the beam's step, 1..1000 "
+                         "us) and &pwm_wave=1 (D9/D10 as Timer1's waveform)\n  fix: e.g. --device nano=sim?speed=0")
     pwm = query.get("pwm", [None])[-1]
-    return {"speed": speed, "pwm": Path(pwm) if pwm else None, "step_us": int(step)}
+    return {"speed": speed, "pwm": Path(pwm) if pwm else None, "step_us": int(step), "pwm_wave": wave == "1"}
 
 
 def _simnano():
@@ -179,7 +183,8 @@ class BoardConnection:
                                         speed=opts["speed"], stderr_path=self.workdir / "harness.log",
                                         record_period_s=self.record_period_s,
                                         extra_args=("--tick-csv", str(self.workdir / "ticks.csv"),
-                                                    "--tick-us", str(opts["step_us"])))
+                                                    "--tick-us", str(opts["step_us"]))
+                                        + (("--pwm-wave",) if opts["pwm_wave"] else ()))
             self.sim.start()
             port, boot = self.sim.port, 0.0
         else:

@@ -10,6 +10,7 @@ where the host's timing matters.
 
 from __future__ import annotations
 
+import csv
 import sys
 import time
 from pathlib import Path
@@ -295,3 +296,33 @@ def test_full_and_zero_duties_on_the_compare_registers_and_on_analogwrite(chip, 
     assert sim.wait_duties({pin_a: 0, 10: 255})[10] == 255
     board.request(CMD_DISCONNECT)
     assert set(sim.wait_duties({pin_a: 0, 10: 0}).values()) == {0}
+
+
+@pytest.mark.parametrize("wave", [False, True])
+def test_the_beam_sees_the_duty_or_timer1s_waveform_with_the_same_mean(chip, tmp_path, wave):
+    """D10 at duty 100 drives the beam backward: by default the coil sees 12 V * 100/255 from the write;
+    with --pwm-wave it sees Timer1's phase-correct waveform (0 or -12 V, the edges at the compare
+    matches), whose mean is the same: the beam rests at the DC gain's deflection either way (its
+    337.5/(s^2 + 8.1 s + 5994) leaves a 3.9 kHz ripple of about 1e-5 mm)."""
+    csv_path = tmp_path / "beam.csv"
+    sim, board = chip(beam=True, adc=None, pwm_csv=csv_path, record_period_s=1e-4, speed=0,
+                      extra_args=("--pwm-wave",) if wave else ())
+    board.set_params({0: 0.0, 1: 100.0})  # D9 = 0, D10 = 100
+    board.start()
+    t0 = sim.wait_duties({10: 100}) and sim.pwm_rows()[-1]["t_s"]
+    deadline = time.monotonic() + 30
+    while sim.pwm_rows()[-1]["t_s"] < t0 + 2.5 and time.monotonic() < deadline:  # the chip's time
+        time.sleep(0.2)
+    board.close()
+    sim.stop()
+    with open(csv_path, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if None not in r.values()]
+    t = np.array([float(r["t_s"]) for r in rows])
+    y = np.array([float(r["y_mm"]) for r in rows])
+    coil = np.array([float(r["coil_v"]) for r in rows])
+    window = (t > t0 + 2.0) & (t < t0 + 2.4)  # the beam's ringing (time constant 0.25 s) died down
+    assert window.sum() > 100
+    rest = -337.5 / 5994.0 * 12.0 * 100 / 255
+    assert abs(float(np.mean(y[window])) - rest) < 2e-4
+    seen = set(np.round(coil[window], 3))
+    assert seen == ({0.0, -12.0} if wave else {round(-12.0 * 100 / 255, 3)})

@@ -275,10 +275,12 @@ def test_set_at_and_sim_options_parse():
     assert parse_set_at(["1.5:pid.kp=8", "0.2:ref.final=0.3"]) == [(0.2, "ref.final", 0.3), (1.5, "pid.kp", 8)]
     with pytest.raises(UsageError):
         parse_set_at(["-1:pid.kp=8"])
-    assert sim_options("sim") == {"speed": 1.0, "pwm": None, "step_us": 100}
-    assert sim_options("sim?speed=0&pwm=/tmp/p.csv") == {"speed": 0.0, "pwm": Path("/tmp/p.csv"), "step_us": 100}
+    assert sim_options("sim") == {"speed": 1.0, "pwm": None, "step_us": 100, "pwm_wave": False}
+    assert sim_options("sim?speed=0&pwm=/tmp/p.csv") == {"speed": 0.0, "pwm": Path("/tmp/p.csv"), "step_us": 100,
+                                                         "pwm_wave": False}
     assert sim_options("sim?step_us=10")["step_us"] == 10
-    for bad in ("sim?step_us=0", "sim?step_us=2.5", "sim?step_us=5000", "sim?steps=10"):
+    assert sim_options("sim?speed=0&pwm_wave=1")["pwm_wave"] is True
+    for bad in ("sim?step_us=0", "sim?step_us=2.5", "sim?step_us=5000", "sim?steps=10", "sim?pwm_wave=yes"):
         with pytest.raises(UsageError):
             sim_options(bad)
 
