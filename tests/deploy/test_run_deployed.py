@@ -104,22 +104,32 @@ def test_set_and_set_at_change_the_running_loop_without_a_rebuild(tmp_path):
     assert set(ds.last_duties(pwm).values()) == {0}
 
 
-@pytest.mark.avr
-@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_ctrl_c_and_sigterm_stop_the_board_with_every_output_zero(tmp_path, sig, status):
+def _running(pwm: Path, out: Path) -> subprocess.Popen:
+    """`gflow run --target deployed` of the paper's loop on the simulated chip (30 s), once it says
+    that the board runs."""
     ds.require_avr()
-    pwm, out = tmp_path / "pwm.csv", tmp_path / "d.csv"
     proc = subprocess.Popen([sys.executable, "-m", "gflow.cli", "run", DIAGRAM, "--target", "deployed",
                              "--device", f"nano=sim?pwm={pwm}", "--stop", "30", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = ""
+    deadline = time.monotonic() + 120
+    while "running on the board" not in line and time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line and proc.poll() is not None:
+            break
+    if "running on the board" not in line:
+        proc.kill()
+        proc.communicate()
+    assert "running on the board" in line
+    return proc
+
+
+@pytest.mark.avr
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_ctrl_c_and_sigterm_stop_the_board_with_every_output_zero(tmp_path, sig, status):
+    pwm, out = tmp_path / "pwm.csv", tmp_path / "d.csv"
+    proc = _running(pwm, out)
     try:
-        line = ""
-        deadline = time.monotonic() + 120
-        while "running on the board" not in line and time.monotonic() < deadline:
-            line = proc.stderr.readline()
-            if not line and proc.poll() is not None:
-                break
-        assert "running on the board" in line
         time.sleep(0.5)
         proc.send_signal(sig)
         stdout, stderr = proc.communicate(timeout=60)
@@ -150,19 +160,9 @@ def _children(pid: int) -> list[int]:
 def test_a_board_that_stops_streaming_is_a_fault_and_is_stopped(tmp_path):
     """The simulated chip frozen (SIGSTOP) for longer than the link's retries last (3 x 0.5 s): the
     run fails, and the stop it sent, taken once the chip runs again, leaves every pin at 0."""
-    ds.require_avr()
     pwm, out = tmp_path / "pwm.csv", tmp_path / "d.csv"
-    proc = subprocess.Popen([sys.executable, "-m", "gflow.cli", "run", DIAGRAM, "--target", "deployed",
-                             "--device", f"nano=sim?pwm={pwm}", "--stop", "30", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = _running(pwm, out)
     try:
-        line = ""
-        deadline = time.monotonic() + 120
-        while "running on the board" not in line and time.monotonic() < deadline:
-            line = proc.stderr.readline()
-            if not line and proc.poll() is not None:
-                break
-        assert "running on the board" in line
         time.sleep(0.3)
         harness = [p for p in _children(proc.pid) if "harness" in Path(f"/proc/{p}/cmdline").read_text()]
         assert len(harness) == 1
